@@ -1,0 +1,32 @@
+"""All parameters of one reconstruction, with the paper's values as defaults (NOTES.md)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
+
+METHODS = ("geometry",)
+
+
+@dataclass
+class ReconstructionConfig:
+    method: str = "geometry"
+    # Keyframes: a new one every 10 cm or 10 degrees of camera motion.
+    keyframe_translation: float = MIN_TRANSLATION_M
+    keyframe_rotation_deg: float = MIN_ROTATION_DEG
+    max_keyframes: int | None = None
+    # Working resolution: depth is resized (nearest) to this width, keeping its aspect ratio.
+    max_width: int = 640
+    # TSDF fusion (NOTES.md step 2).
+    voxel_size: float = 0.04
+    trunc_voxels: float = 3.0
+    max_depth: float = 3.0
+    weight_cap: float = 100.0
+    memory_budget_gib: float | None = None
+    # Grouping (NOTES.md step 4).
+    seed: int = 0
+    device: str = "auto"
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,161 @@
+"""The offline pipeline: capture -> keyframes -> depth -> TSDF -> mesh -> planes -> result folder.
+
+Each stage is a plain function in its own module; this file only wires them and records times.
+"""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .capture import Capture
+from .colors import plane_colors
+from .config import ReconstructionConfig
+from .errors import EmptyResultError, MemoryBudgetError
+from .images import depth_intrinsics, load_depth, working_size
+from .keyframes import select_keyframes
+from .output import ResultWriter
+from .plyio import write_ply
+from .progress import Progress
+from .readers import read_capture
+
+STAGE_WEIGHTS = {"read": 1, "keyframes": 0.5, "depth": 4, "fusion": 6, "mesh": 2, "grouping": 4,
+                 "planarize": 1, "write": 1}
+
+
+@dataclass
+class DepthFrames:
+    """Keyframe depth at the working resolution, with matching intrinsics and poses."""
+
+    depths: np.ndarray  # (N, H, W) float32 metres, 0 invalid
+    Ks: np.ndarray  # (N, 3, 3)
+    poses: np.ndarray  # (N, 4, 4) camera-to-world
+    names: list[str]
+
+
+def resolve_device(name: str) -> str:
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise MemoryBudgetError("--device cuda was asked for but no CUDA device is available")
+    return name
+
+
+def load_keyframe_depth(capture: Capture, config: ReconstructionConfig, progress=None) -> DepthFrames:
+    """Sensor depth of every frame of ``capture`` at the working resolution."""
+    if not capture.has_depth:
+        raise EmptyResultError(
+            f"{capture.root}: the capture has no depth images; depth from colour images alone "
+            "(multi-view stereo) is not available yet")
+    size = working_size(capture.frames[0], config.max_width)
+    n = len(capture.frames)
+    need = n * size[0] * size[1] * 4
+    budget = (config.memory_budget_gib or 8.0) * 2**30
+    if need > budget / 2:
+        raise MemoryBudgetError(
+            f"{n} keyframes of {size[0]}x{size[1]} depth need {need / 2**30:.1f} GiB; "
+            "lower --max-keyframes or --max-width")
+    depths = np.empty((n, size[1], size[0]), np.float32)
+    Ks = np.empty((n, 3, 3))
+    for i, frame in enumerate(capture.frames):  # one image file per step
+        depths[i] = load_depth(capture, frame, size)
+        Ks[i] = depth_intrinsics(frame, size)
+        if progress is not None and i % 8 == 0:
+            progress.update(i / n, f"depth {i + 1}/{n}")
+    return DepthFrames(depths, Ks, capture.poses(), [f.name for f in capture.frames])
+
+
+def reconstruct(capture_path: str | Path, out_dir: str | Path, config: ReconstructionConfig,
+                progress: Progress) -> dict:
+    """Run the whole offline pipeline and write the result folder atomically; return a summary."""
+    from .grouping import GroupingParams, group_planes
+    from .meshing import extract_mesh
+    from .planarize import planarize
+    from .tsdf import TSDFParams, fuse_tsdf
+
+    device = resolve_device(config.device)
+    with ResultWriter(out_dir) as writer:
+        progress.stage("read", "reading the capture")
+        capture = read_capture(capture_path)
+
+        progress.stage("keyframes", "selecting keyframes")
+        keep = select_keyframes(capture.poses(), config.keyframe_translation,
+                                config.keyframe_rotation_deg, config.max_keyframes)
+        keyframes = capture.subset(keep)
+
+        progress.stage("depth", "loading depth")
+        frames = load_keyframe_depth(keyframes, config, progress)
+
+        progress.stage("fusion", "fusing depth into the TSDF")
+        tsdf_params = TSDFParams(voxel_size=config.voxel_size, trunc_voxels=config.trunc_voxels,
+                                 max_depth=config.max_depth, weight_cap=config.weight_cap)
+        if config.memory_budget_gib is not None:
+            tsdf_params.memory_budget_bytes = int(config.memory_budget_gib * 2**30)
+        volume = fuse_tsdf(frames.depths, frames.Ks, frames.poses, tsdf_params, device=device,
+                           progress=progress.update)
+
+        progress.stage("mesh", "extracting the mesh")
+        mesh = extract_mesh(volume)
+        del volume
+
+        progress.stage("grouping", f"finding planes ({config.method})")
+        labels = group_planes(mesh.vertices, mesh.normals, mesh.edges, method=config.method,
+                              params=GroupingParams(seed=config.seed), progress=progress.update,
+                              device=device)
+
+        progress.stage("planarize", "planarizing")
+        planar = planarize(mesh.vertices, mesh.faces, mesh.normals, labels)
+        if len(planar.normals) == 0:
+            raise EmptyResultError("no planes were found in the reconstructed mesh")
+
+        progress.stage("write", "writing results")
+        summary = write_results(writer, capture, keep, config, mesh, planar, device, progress)
+        writer.commit()
+    progress.done(str(out_dir), summary)
+    return summary
+
+
+def write_results(writer: ResultWriter, capture: Capture, keep: list[int],
+                  config: ReconstructionConfig, mesh, planar, device: str, progress: Progress) -> dict:
+    colors = plane_colors(len(planar.normals))
+    rgb = (colors[planar.plane_id] * 255).round().astype(np.uint8)
+    write_ply(writer.path("planar_mesh.ply"), planar.vertices, planar.faces, {
+        "red": rgb[:, 0], "green": rgb[:, 1], "blue": rgb[:, 2],
+        "plane_id": planar.plane_id.astype(np.int32)})
+    write_ply(writer.path("mesh.ply"), mesh.vertices, mesh.faces, {
+        "nx": mesh.normals[:, 0], "ny": mesh.normals[:, 1], "nz": mesh.normals[:, 2]})
+    planes = [{
+        "id": i, "normal": planar.normals[i].tolist(), "offset": float(planar.offsets[i]),
+        "centroid": planar.centroids[i].tolist(), "area": float(planar.areas[i]),
+        "vertex_count": int(planar.vertex_counts[i]), "color": colors[i].tolist(), "kind": "",
+    } for i in range(len(planar.normals))]
+    writer.write_json("planes.json", {"version": 1, "capture": str(capture.root),
+                                      "method": config.method, "planes": planes})
+    summary = {"planes": len(planes), "keyframes": len(keep), "frames": len(capture.frames),
+               "mesh_vertices": int(len(mesh.vertices)),
+               "planar_vertices": int(len(planar.vertices))}
+    progress.end()
+    writer.write_json("report.json", {
+        "complete": True, "version": __version__, "capture": str(capture.root),
+        "capture_format": capture.format, "keyframes": [capture.frames[i].name for i in keep],
+        "config": config.to_dict(), "stage_seconds": dict(progress.stage_seconds),
+        "total_seconds": sum(progress.stage_seconds.values()), "counts": summary,
+        "device": device, "libraries": library_versions()})
+    return summary
+
+
+def library_versions() -> dict:
+    import cv2
+    import scipy
+    import skimage
+    import torch
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
+            "scikit-image": skimage.__version__, "scipy": scipy.__version__,
+            "opencv": cv2.__version__, "platform": platform.platform()}

@@ -1,0 +1,86 @@
+"""``python -m core reconstruct CAPTURE --out DIR``: the worker the Blender add-on starts.
+
+Progress and the final ``done``/``error`` line follow core/progress.py. Exit codes: 0 done,
+1 failed (the last stdout line says why), 2 bad command line, 130 interrupted or cancelled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import traceback
+
+from .config import METHODS, ReconstructionConfig
+from .errors import AirPlanesError
+from .progress import Progress
+
+
+class Cancelled(Exception):
+    pass
+
+
+def _on_sigterm(signum, frame):  # turn SIGTERM into an exception so staging folders are removed
+    raise Cancelled("cancelled")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = ReconstructionConfig()
+    p = argparse.ArgumentParser(prog="python -m core reconstruct",
+                                description="Reconstruct planes from a posed capture.")
+    p.add_argument("capture", help="capture folder (7-Scenes / 3DMatch frame layout)")
+    p.add_argument("--out", required=True, help="result folder (created; results replace old ones)")
+    p.add_argument("--method", choices=METHODS, default=d.method)
+    p.add_argument("--voxel-size", type=float, default=d.voxel_size, help="TSDF voxel, metres")
+    p.add_argument("--max-depth", type=float, default=d.max_depth, help="depth cut-off, metres")
+    p.add_argument("--max-width", type=int, default=d.max_width, help="working image width, pixels")
+    p.add_argument("--max-keyframes", type=int, default=None, help="thin keyframes evenly to this")
+    p.add_argument("--keyframe-translation", type=float, default=d.keyframe_translation,
+                   help="metres of camera motion that make a new keyframe")
+    p.add_argument("--keyframe-rotation", type=float, default=d.keyframe_rotation_deg,
+                   help="degrees of camera rotation that make a new keyframe")
+    p.add_argument("--memory-budget-gib", type=float, default=None,
+                   help="refuse volumes larger than this (default: from free memory)")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
+    return ReconstructionConfig(
+        method=args.method, voxel_size=args.voxel_size, max_depth=args.max_depth,
+        max_width=args.max_width, max_keyframes=args.max_keyframes,
+        keyframe_translation=args.keyframe_translation, keyframe_rotation_deg=args.keyframe_rotation,
+        memory_budget_gib=args.memory_budget_gib, seed=args.seed, device=args.device)
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    config = config_from_args(args)
+    progress = Progress(weights=_weights())
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        from .pipeline import reconstruct
+
+        reconstruct(args.capture, args.out, config, progress)
+        return 0
+    except (Cancelled, KeyboardInterrupt):
+        progress.error("cancelled")
+        return 130
+    except AirPlanesError as exc:
+        progress.error(str(exc))
+        return 1
+    except MemoryError:
+        progress.error("out of memory: try a larger --voxel-size, a smaller --max-depth or "
+                       "fewer --max-keyframes")
+        return 1
+    except Exception as exc:  # an unexpected bug: still one error line, details on stderr
+        traceback.print_exc(file=sys.stderr)
+        progress.error(f"internal error: {type(exc).__name__}: {exc}")
+        return 1
+
+
+def _weights() -> dict[str, float]:
+    from .pipeline import STAGE_WEIGHTS
+
+    return STAGE_WEIGHTS
