@@ -1,0 +1,68 @@
+"""Creating the project's virtual environments (stdlib only: runs on a machine with only Python).
+
+``.venv`` holds everything (torch, numpy, scikit-image, OpenCV, bpy, pytest). ``.venv-bpy42``
+holds only bpy 4.2 LTS and pytest, for running the Blender tests on the oldest supported Blender;
+its worker still runs in ``.venv``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BPY42 = "bpy==4.2.0"
+
+
+def _python(venv: Path) -> Path:
+    return venv / ("Scripts/python.exe" if sys.platform == "win32" else "bin/python")
+
+
+def ensure_venv(name: str, requirements: list[str], interpreter: str | None = None) -> Path:
+    """Create ``REPO/name`` with ``requirements`` installed, unless it already has exactly those.
+
+    A stamp file records what was installed, so a second call costs nothing.
+    """
+    venv = REPO / name
+    stamp = venv / ".airplanes-requirements"
+    want = hashlib.sha256("\n".join(requirements).encode()).hexdigest()
+    python = _python(venv)
+    if python.exists() and stamp.exists() and stamp.read_text() == want:
+        return python
+    if not python.exists():
+        print(f"creating {venv}", flush=True)
+        subprocess.run([interpreter or sys.executable, "-m", "venv", str(venv)], check=True)
+    subprocess.run([str(python), "-m", "pip", "install", "-q", "--upgrade", "pip"], check=True)
+    print(f"installing into {venv}: {' '.join(requirements)}", flush=True)
+    subprocess.run([str(python), "-m", "pip", "install", "-q", *requirements], check=True)
+    stamp.write_text(want)
+    return python
+
+
+def main_requirements() -> list[str]:
+    lines = (REPO / "requirements.txt").read_text().splitlines()
+    return [s for line in lines if (s := line.split("#")[0].strip())]
+
+
+def ensure_main_venv() -> Path:
+    return ensure_venv(".venv", main_requirements(), interpreter=find_python311())
+
+
+def ensure_bpy42_venv() -> Path:
+    return ensure_venv(".venv-bpy42", [BPY42, "pytest>=8"], interpreter=find_python311())
+
+
+def find_python311() -> str:
+    """bpy wheels exist for one Python version per Blender release; 4.2 to 5.0 need Python 3.11."""
+    if sys.version_info[:2] == (3, 11):
+        return sys.executable
+    for name in ("python3.11", "python311"):
+        try:
+            out = subprocess.run([name, "-c", "import sys; print(sys.executable)"],
+                                 capture_output=True, text=True, check=True)
+            return out.stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            continue
+    raise SystemExit("Python 3.11 is needed (the bpy module is built for it); install python3.11")
