@@ -1,0 +1,82 @@
+"""The "AirPlanes" tab in the 3D View's sidebar (N panel)."""
+
+from __future__ import annotations
+
+import bpy
+
+from . import reconstruction
+from .compat import has_progress_widget
+
+
+class VIEW3D_PT_airplanes(bpy.types.Panel):
+    bl_label = "AirPlanes"
+    bl_idname = "VIEW3D_PT_airplanes"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "AirPlanes"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.airplanes
+        job = reconstruction.active_job()
+
+        col = layout.column()
+        col.enabled = job is None
+        col.prop(settings, "capture_path")
+        col.prop(settings, "output_dir")
+
+        box = col.box()
+        box.label(text="Parameters", icon="PREFERENCES")
+        box.prop(settings, "method")
+        box.prop(settings, "voxel_size")
+        box.prop(settings, "max_depth")
+        sub = box.column(align=True)
+        sub.prop(settings, "max_keyframes")
+        sub.prop(settings, "keyframe_translation")
+        sub.prop(settings, "keyframe_rotation")
+
+        if job is None:
+            layout.operator("airplanes.reconstruct", icon="MESH_GRID")
+        else:
+            self._draw_running(layout, job)
+        self._draw_last_run(layout, settings, running=job is not None)
+
+    @staticmethod
+    def _draw_running(layout: bpy.types.UILayout, job) -> None:
+        col = layout.column(align=True)
+        text = f"{job.stage or 'starting'} {job.progress:.0%}"
+        if has_progress_widget():
+            col.progress(factor=job.progress, type="BAR", text=text)
+        else:
+            col.label(text=text)
+        if job.message and job.message != job.stage:
+            col.label(text=job.message)
+        col.operator("airplanes.cancel", icon="CANCEL")
+
+    @staticmethod
+    def _draw_last_run(layout: bpy.types.UILayout, settings, running: bool) -> None:
+        if running or settings.status == "IDLE":
+            return
+        box = layout.box()
+        icon = {"DONE": "CHECKMARK", "FAILED": "ERROR", "CANCELLED": "CANCEL"}.get(
+            settings.status, "INFO")
+        box.label(text=f"Last run: {settings.status.lower()}", icon=icon)
+        if settings.summary and settings.status == "DONE":
+            box.label(text=settings.summary)
+        if settings.message:
+            for line in settings.message.splitlines()[:4]:
+                box.label(text=line)
+        if settings.result_dir and settings.status == "DONE":
+            row = box.row()
+            row.operator("airplanes.import_result", text="Import Again",
+                         icon="IMPORT").directory = settings.result_dir
+
+
+def register() -> None:
+    bpy.utils.register_class(VIEW3D_PT_airplanes)
+
+
+def unregister() -> None:
+    bpy.utils.unregister_class(VIEW3D_PT_airplanes)

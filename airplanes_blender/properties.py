@@ -1,0 +1,83 @@
+"""Per-scene settings (``scene.airplanes``): the capture, the worker's parameters and the state of
+the last run, which the panel shows."""
+
+from __future__ import annotations
+
+import bpy
+
+from .worker import ReconstructParams
+
+_D = ReconstructParams()
+
+METHOD_ITEMS = [
+    ("geometry", "Geometry",
+     "Reconstruction + sequential RANSAC on the TSDF mesh (the paper's geometry-only baseline)"),
+    ("airplanes", "AirPlanes",
+     "Learned 3D-consistent plane embeddings (not available in this version)"),
+]
+
+STATUS_ITEMS = [
+    ("IDLE", "Idle", "No reconstruction has run yet"),
+    ("RUNNING", "Running", "The worker is running"),
+    ("DONE", "Done", "The last run finished and its planes were imported"),
+    ("FAILED", "Failed", "The last run failed; see its message"),
+    ("CANCELLED", "Cancelled", "The last run was cancelled"),
+]
+
+
+class AirPlanesSettings(bpy.types.PropertyGroup):
+    capture_path: bpy.props.StringProperty(
+        name="Capture", subtype="DIR_PATH",
+        description="Folder of the posed RGB-D capture (frame-NNNNNN.color/depth/pose files)")
+    output_dir: bpy.props.StringProperty(
+        name="Output", subtype="DIR_PATH",
+        description=("Folder the worker writes its result into. Empty: a folder named after the "
+                     "capture in the extension's user folder"))
+    method: bpy.props.EnumProperty(name="Method", items=METHOD_ITEMS, default="geometry",
+                                   description="How planes are found")
+    voxel_size: bpy.props.FloatProperty(
+        name="Voxel Size", default=_D.voxel_size, min=0.005, soft_max=0.2, max=1.0, step=1,
+        precision=3, subtype="DISTANCE", unit="LENGTH",
+        description="TSDF voxel edge; smaller keeps finer detail but needs more memory and time")
+    max_depth: bpy.props.FloatProperty(
+        name="Max Depth", default=_D.max_depth, min=0.1, soft_max=10.0, max=100.0,
+        subtype="DISTANCE", unit="LENGTH",
+        description="Depth readings farther than this are ignored (far depth is noisy)")
+    max_keyframes: bpy.props.IntProperty(
+        name="Max Keyframes", default=_D.max_keyframes, min=0, soft_max=1000,
+        description="Thin the keyframes evenly to at most this many (0: no limit)")
+    keyframe_translation: bpy.props.FloatProperty(
+        name="Keyframe Distance", default=_D.min_translation, min=0.0, soft_max=1.0,
+        subtype="DISTANCE", unit="LENGTH",
+        description="Camera motion that makes a new keyframe")
+    keyframe_rotation: bpy.props.FloatProperty(
+        name="Keyframe Angle", default=_D.min_rotation_deg, min=0.0, max=180.0,
+        description="Camera rotation, in degrees, that makes a new keyframe")
+
+    # State of the last run, written by airplanes_blender.reconstruction.
+    status: bpy.props.EnumProperty(name="Status", items=STATUS_ITEMS, default="IDLE")
+    progress: bpy.props.FloatProperty(name="Progress", min=0.0, max=1.0, subtype="FACTOR")
+    stage: bpy.props.StringProperty(name="Stage")
+    message: bpy.props.StringProperty(name="Message")
+    summary: bpy.props.StringProperty(name="Summary")
+    result_dir: bpy.props.StringProperty(name="Result", subtype="DIR_PATH")
+
+    def params(self) -> ReconstructParams:
+        return ReconstructParams(
+            method=self.method, voxel_size=self.voxel_size, max_depth=self.max_depth,
+            max_keyframes=self.max_keyframes, min_translation=self.keyframe_translation,
+            min_rotation_deg=self.keyframe_rotation)
+
+
+def settings(context: bpy.types.Context | None = None) -> AirPlanesSettings:
+    return (context or bpy.context).scene.airplanes
+
+
+def register() -> None:
+    bpy.utils.register_class(AirPlanesSettings)
+    bpy.types.Scene.airplanes = bpy.props.PointerProperty(type=AirPlanesSettings)
+
+
+def unregister() -> None:
+    del bpy.types.Scene.airplanes
+    bpy.utils.unregister_class(AirPlanesSettings)

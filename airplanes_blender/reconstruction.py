@@ -1,0 +1,127 @@
+"""One reconstruction at a time: start the worker for a scene's settings, follow it, record how it
+ended in the scene's settings. The operators in ``operators/`` drive this, modal or blocking."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import bpy
+
+from . import ADDON_ID
+from .job_runner import JobResult, WorkerJob, WorkerMessage
+from .preferences import worker_python
+from .properties import AirPlanesSettings
+from .worker import extension_root, reconstruct_command, worker_env
+
+_active: WorkerJob | None = None  # the running job, shared by the panel and the cancel operator
+
+
+class ReconstructionError(RuntimeError):
+    """The reconstruction cannot start (bad capture path, one already running...)."""
+
+
+def active_job() -> WorkerJob | None:
+    """The job that is running now, if any."""
+    return _active if _active is not None and _active.running else None
+
+
+def default_output_dir(capture: Path) -> Path:
+    """``<extension user folder>/results/<capture name>``; a temp folder when not an extension."""
+    try:
+        base = Path(bpy.utils.extension_path_user(ADDON_ID, path="results", create=True))
+    except ValueError:  # loaded as a legacy add-on: there is no extension user folder
+        base = Path(tempfile.gettempdir()) / "airplanes-results"
+    return base / (capture.name or "capture")
+
+
+def resolve_paths(settings: AirPlanesSettings, capture: str = "", output: str = ""
+                  ) -> tuple[Path, Path]:
+    """The capture folder and the output folder, from operator arguments or the settings."""
+    capture_str = bpy.path.abspath(capture or settings.capture_path).strip()
+    if not capture_str:
+        raise ReconstructionError("no capture set: choose the capture folder in the AirPlanes panel")
+    capture_path = Path(capture_str).expanduser().resolve()
+    if not capture_path.is_dir():
+        raise ReconstructionError(f"capture folder not found: {capture_path}")
+    output_str = bpy.path.abspath(output or settings.output_dir).strip()
+    out = Path(output_str).expanduser().resolve() if output_str else default_output_dir(capture_path)
+    return capture_path, out
+
+
+def start(context: bpy.types.Context, settings: AirPlanesSettings, capture: Path, out: Path
+          ) -> WorkerJob:
+    """Start the worker on ``capture`` writing into ``out``; raise ReconstructionError if it can't."""
+    global _active
+    if active_job() is not None:
+        raise ReconstructionError("a reconstruction is already running")
+    python, _source = worker_python(context)
+    argv = reconstruct_command(python, capture, out, settings.params())
+    job = WorkerJob(argv, cwd=extension_root(), env=worker_env())
+    try:
+        job.start()
+    except Exception as exc:
+        raise ReconstructionError(str(exc)) from exc
+    _active = job
+    settings.status, settings.progress = "RUNNING", 0.0
+    settings.stage, settings.message = "starting", ""
+    settings.result_dir = str(out)
+    return job
+
+
+def follow(settings: AirPlanesSettings, job: WorkerJob, messages: list[WorkerMessage]) -> None:
+    """Copy the job's latest progress into the settings (the panel draws from them)."""
+    if messages:
+        settings.progress, settings.stage, settings.message = job.progress, job.stage, job.message
+
+
+def cancel_active() -> bool:
+    """Cancel the running job (kills its process group); False when none was running."""
+    job = active_job()
+    if job is None:
+        return False
+    job.cancel()
+    return True
+
+
+def run_blocking(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:
+    """Wait for ``job``, printing its progress (background mode); Ctrl-C cancels the worker."""
+    def show(msg: WorkerMessage) -> None:
+        follow(settings, job, [msg])
+        if msg.type == "progress":
+            print(f"AirPlanes: {msg.progress:4.0%} {msg.stage}: {msg.message}", flush=True)
+
+    try:
+        return job.run_to_end(on_message=show)
+    except KeyboardInterrupt:
+        job.cancel()
+        raise
+
+
+def finish(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:
+    """Record how ``job`` ended in the settings and forget it as the active job."""
+    global _active
+    result = job.result
+    assert result is not None, "finish() before the job ended"
+    if _active is job:
+        _active = None
+    if result.ok:
+        settings.status, settings.progress, settings.message = "DONE", 1.0, ""
+    else:
+        settings.status = "CANCELLED" if result.status == "cancelled" else "FAILED"
+        settings.message = result.message
+        settings.summary = ""
+    return result
+
+
+def summary_text(result: JobResult, planes: int) -> str:
+    """One line for the panel: planes, keyframes, wall time, warnings."""
+    parts = [f"{planes} plane{'s' if planes != 1 else ''}"]
+    keyframes = result.summary.get("keyframes")
+    if isinstance(keyframes, int):
+        parts.append(f"{keyframes} keyframes")
+    parts.append(f"{result.seconds:.1f} s")
+    warnings = result.summary.get("warnings") or []
+    if isinstance(warnings, list) and warnings:
+        parts.append("; ".join(str(w) for w in warnings))
+    return ", ".join(parts)

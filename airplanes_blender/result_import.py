@@ -1,0 +1,111 @@
+"""Building a result in the scene: a new collection named after the capture holding one mesh
+object per plane, each with its own material and the plane's parameters as custom properties.
+
+All or nothing: if any step fails, every datablock created so far is removed again, so the
+scene is as it was.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import os
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from .compat import set_base_color
+from .result_data import PlaneRecord, ResultData, ResultError, read_result
+
+__all__ = ["ImportedPlanes", "ResultError", "build_planes", "import_result", "plane_name"]
+
+
+@dataclass
+class ImportedPlanes:
+    collection: bpy.types.Collection
+    objects: list[bpy.types.Object]
+
+
+def plane_name(plane: PlaneRecord) -> str:
+    """"Floor", "Wall", "Table top" from the plane's kind, else "Plane.007" from its id.
+
+    Blender numbers repeats itself (Wall, Wall.001...)."""
+    if plane.kind:
+        return plane.kind.replace("_", " ").strip().capitalize()
+    return f"Plane.{plane.id:03d}"
+
+
+def _fallback_color(plane_id: int) -> tuple[float, float, float]:
+    # Golden-ratio hue steps, as the worker colours planes, for results without colours.
+    hue = (0.11 + plane_id * 0.618033988749895) % 1.0
+    return colorsys.hsv_to_rgb(hue, 0.65, 0.9)
+
+
+def _fill_mesh(mesh: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Set the geometry with foreach_set: whole arrays at once, no loop over vertices."""
+    mesh.vertices.add(len(vertices))
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(vertices, np.float32).ravel())
+    mesh.loops.add(3 * len(faces))
+    mesh.loops.foreach_set("vertex_index", np.ascontiguousarray(faces, np.int32).ravel())
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, 3 * len(faces), 3, dtype=np.int32))
+    mesh.update(calc_edges=True)
+    mesh.validate(verbose=False)
+
+
+def _new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
+    name = plane_name(plane)
+    mesh = bpy.data.meshes.new(name)
+    created.append((bpy.data.meshes, mesh))
+    _fill_mesh(mesh, plane.vertices, plane.faces)
+
+    rgba = (*(plane.color or _fallback_color(plane.id)), 1.0)
+    material = bpy.data.materials.new(name)
+    created.append((bpy.data.materials, material))
+    set_base_color(material, rgba)
+    mesh.materials.append(material)
+
+    obj = bpy.data.objects.new(name, mesh)
+    created.append((bpy.data.objects, obj))
+    obj.location = plane.centroid
+    obj.color = rgba  # the colour in Solid view's "Object" colour mode too
+    obj["plane_id"] = plane.id
+    obj["normal"] = list(plane.normal)  # world frame: n . x + offset = 0
+    obj["offset"] = plane.offset
+    obj["area"] = plane.area
+    obj["vertex_count"] = plane.vertex_count
+    obj["kind"] = plane.kind
+    return obj
+
+
+def build_planes(data: ResultData, scene: bpy.types.Scene) -> ImportedPlanes:
+    """Create the collection and objects for ``data`` in ``scene``; on failure create nothing."""
+    created: list = []
+    try:
+        collection = bpy.data.collections.new(data.capture_name)
+        created.append((bpy.data.collections, collection))
+        collection["airplanes_result"] = str(data.directory)
+        collection["airplanes_method"] = data.method
+        scene.collection.children.link(collection)
+        objects = []
+        for plane in data.planes:  # one step per plane, not per vertex
+            obj = _new_plane_object(plane, created)
+            collection.objects.link(obj)
+            objects.append(obj)
+        return ImportedPlanes(collection, objects)
+    except BaseException:
+        for blocks, block in reversed(created):  # objects before their meshes and materials
+            blocks.remove(block)
+        raise
+
+
+def import_result(directory: str | os.PathLike, scene: bpy.types.Scene | None = None
+                  ) -> ImportedPlanes:
+    """Read the result folder ``directory`` and build its planes in ``scene``.
+
+    Raises :class:`ResultError` for a malformed folder; the scene is then unchanged.
+    """
+    data = read_result(directory)
+    if not data.planes:
+        raise ResultError(f"{directory}: the result has no planes")
+    return build_planes(data, scene or bpy.context.scene)

@@ -1,0 +1,82 @@
+"""Where the worker runs and with which command line (no ``bpy`` here).
+
+The worker is ``python -m core reconstruct CAPTURE --out DIR ...`` run from the extension's root
+folder, the one holding ``core/`` next to ``airplanes_blender/``: the installed extension ships
+the engine, and the interpreter only has to bring the engine's dependencies (torch, scikit-image...).
+
+Which interpreter, first match wins:
+
+1. the path set in the extension's preferences ("Worker Python"), when not empty;
+2. ``.venv/bin/python`` (``.venv\\Scripts\\python.exe`` on Windows) next to the extension's source,
+   i.e. the repository's own environment when Blender runs the extension from a checkout;
+3. the environment variable ``AIRPLANES_PYTHON``;
+4. ``sys.executable``: Blender's own Python (or the Python that imported the bpy module), which
+   only works when the engine's dependencies are installed into it.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ENV_PYTHON = "AIRPLANES_PYTHON"
+
+
+def extension_root() -> Path:
+    """The folder that holds ``core/``, ``airplanes_blender/`` and ``blender_manifest.toml``."""
+    return Path(__file__).resolve().parent.parent
+
+
+def _venv_python(root: Path) -> Path:
+    if os.name == "nt":
+        return root / ".venv" / "Scripts" / "python.exe"
+    return root / ".venv" / "bin" / "python"
+
+
+def resolve_python(configured: str = "") -> tuple[str, str]:
+    """``(interpreter, where it came from)`` following the order in this module's docstring."""
+    if configured.strip():
+        return str(Path(configured.strip()).expanduser()), "preferences"
+    venv = _venv_python(extension_root())
+    if venv.exists():
+        return str(venv), "repository .venv"
+    if os.environ.get(ENV_PYTHON, "").strip():
+        return os.environ[ENV_PYTHON].strip(), ENV_PYTHON
+    return sys.executable, "Blender's Python"
+
+
+@dataclass(frozen=True)
+class ReconstructParams:
+    """The worker options the UI exposes; ``max_keyframes`` 0 means no limit."""
+
+    method: str = "geometry"
+    voxel_size: float = 0.04
+    max_depth: float = 3.0
+    max_keyframes: int = 0
+    min_translation: float = 0.10
+    min_rotation_deg: float = 10.0
+
+
+def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.PathLike,
+                        params: ReconstructParams = ReconstructParams()) -> list[str]:
+    """The worker's argument list (for ``subprocess``, never a shell string)."""
+    argv = [python, "-m", "core", "reconstruct", str(capture), "--out", str(out),
+            "--method", params.method,
+            "--voxel-size", f"{params.voxel_size:g}",
+            "--max-depth", f"{params.max_depth:g}",
+            "--keyframe-translation", f"{params.min_translation:g}",
+            "--keyframe-rotation", f"{params.min_rotation_deg:g}"]
+    if params.max_keyframes > 0:
+        argv += ["--max-keyframes", str(params.max_keyframes)]
+    return argv
+
+
+def worker_env() -> dict[str, str]:
+    """The worker's environment: Blender's, less what would point the venv at Blender's Python."""
+    env = dict(os.environ)
+    env.pop("PYTHONHOME", None)
+    env["PYTHONUNBUFFERED"] = "1"  # progress lines as they happen, not when a buffer fills
+    env["PYTHONIOENCODING"] = "utf-8"
+    return env
