@@ -1,0 +1,175 @@
+"""``airplanes.import_result`` on result folders written as the worker writes them."""
+
+from __future__ import annotations
+
+import json
+
+import bpy
+import numpy as np
+import pytest
+
+COLORS = [(0.9, 0.2, 0.1), (0.1, 0.6, 0.9), (0.3, 0.8, 0.2)]
+
+
+def _grid(origin, u, v, nu: int, nv: int):
+    """A (nu x nv) vertex grid spanned by ``u``, ``v``: vertices and triangle faces."""
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    verts = (np.asarray(origin) + i.reshape(-1, 1) * np.asarray(u)
+             + j.reshape(-1, 1) * np.asarray(v))
+    idx = np.arange(nu * nv).reshape(nu, nv)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                            np.stack([a, c, d], -1).reshape(-1, 3)])
+    return verts, faces
+
+
+@pytest.fixture
+def room_result(tmp_path, write_result):
+    """Floor z=0 (3x3 grid), wall x=0 (3x2 grid), an unnamed plane y=2 (2x2), a stray vertex
+    with no plane and one face across floor and wall (belongs to neither)."""
+    parts = [_grid((0, 0, 0), (1, 0, 0), (0, 1, 0), 3, 3),
+             _grid((0, 0, 0.5), (0, 1, 0), (0, 0, 1), 3, 2),
+             _grid((0, 2, 0), (1, 0, 0), (0, 0, 1), 2, 2)]
+    vertices, faces, plane_id = [], [], []
+    base = 0
+    for pid, (v, f) in enumerate(parts):
+        vertices.append(v)
+        faces.append(f + base)
+        plane_id += [pid] * len(v)
+        base += len(v)
+    vertices.append([[5.0, 5.0, 5.0]])
+    plane_id.append(-1)
+    faces.append([[0, 9, 1]])  # floor, wall, floor: mixed, dropped
+    vertices, faces = np.concatenate(vertices), np.concatenate(faces)
+    planes = [
+        {"id": 0, "normal": [0, 0, 1], "offset": 0.0, "centroid": [1, 1, 0], "area": 4.0,
+         "vertex_count": 9, "color": list(COLORS[0]), "kind": "floor"},
+        {"id": 1, "normal": [1, 0, 0], "offset": 0.0, "centroid": [0, 1, 1], "area": 2.0,
+         "vertex_count": 6, "color": list(COLORS[1]), "kind": "wall"},
+        {"id": 2, "normal": [0, -1, 0], "offset": 2.0, "centroid": [0.5, 2, 0.5], "area": 1.0,
+         "vertex_count": 4, "color": list(COLORS[2]), "kind": ""},
+    ]
+    return write_result(tmp_path / "result", planes, vertices, faces, plane_id)
+
+
+def _principled_color(material):
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    return tuple(bsdf.inputs["Base Color"].default_value)
+
+
+def test_import_builds_one_object_per_plane(room_result, counts):
+    before = counts()
+    assert bpy.ops.airplanes.import_result(directory=str(room_result)) == {"FINISHED"}
+
+    collection = bpy.data.collections["test-room"]  # named after the capture
+    assert collection.name in bpy.context.scene.collection.children
+    objects = {o.name: o for o in collection.objects}
+    assert sorted(objects) == ["Floor", "Plane.002", "Wall"]
+    after = counts()
+    assert after["objects"] - before["objects"] == 3
+    assert after["materials"] - before["materials"] == 3
+    assert after["collections"] - before["collections"] == 1
+
+    expect = {"Floor": (0, 9, 8), "Wall": (1, 6, 4), "Plane.002": (2, 4, 2)}
+    for name, (pid, n_verts, n_faces) in expect.items():
+        obj = objects[name]
+        assert obj.type == "MESH"
+        assert obj["plane_id"] == pid and obj["vertex_count"] == n_verts
+        assert len(obj.data.vertices) == n_verts and len(obj.data.polygons) == n_faces
+        assert obj["kind"] == ("" if pid == 2 else name.lower())
+        # Every vertex, in world coordinates, lies on the plane n . x + offset = 0.
+        co = np.empty(3 * n_verts, np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        world = co.reshape(-1, 3) + np.asarray(obj.location)
+        np.testing.assert_allclose(world @ np.asarray(obj["normal"]) + obj["offset"], 0,
+                                   atol=1e-5)
+
+    wall = objects["Wall"]
+    assert list(wall["normal"]) == [1.0, 0.0, 0.0] and wall["area"] == 2.0
+    assert tuple(wall.location) == pytest.approx((0, 1, 1))
+
+
+def test_each_plane_has_its_own_visible_colour(room_result):
+    bpy.ops.airplanes.import_result(directory=str(room_result))
+    objects = sorted(bpy.data.collections["test-room"].objects, key=lambda o: o["plane_id"])
+    materials = [o.active_material for o in objects]
+    assert len({m.name for m in materials}) == 3
+    for obj, material, rgb in zip(objects, materials, COLORS):
+        assert tuple(material.diffuse_color) == pytest.approx((*rgb, 1.0))  # Solid view
+        assert _principled_color(material) == pytest.approx((*rgb, 1.0))  # renders
+        assert tuple(obj.color) == pytest.approx((*rgb, 1.0))
+
+
+def test_import_again_makes_a_second_collection(room_result):
+    bpy.ops.airplanes.import_result(directory=str(room_result))
+    bpy.ops.airplanes.import_result(directory=str(room_result))
+    assert {"test-room", "test-room.001"} <= set(bpy.data.collections.keys())
+    assert len(bpy.data.collections["test-room.001"].objects) == 3
+
+
+def _populated_scene():
+    """A scene with something in it, so that "unchanged" is not trivially true."""
+    mesh = bpy.data.meshes.new("Existing")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    obj = bpy.data.objects.new("Existing", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.active_material = bpy.data.materials.new("Existing")
+
+
+def test_corrupt_ply_leaves_the_scene_unchanged(room_result, counts):
+    _populated_scene()
+    ply = room_result / "planar_mesh.ply"
+    ply.write_bytes(ply.read_bytes()[:-40])  # truncated: the faces run past the end
+    before = counts()
+    with pytest.raises(RuntimeError, match="planar_mesh.ply"):
+        bpy.ops.airplanes.import_result(directory=str(room_result))
+    assert counts() == before
+    assert "test-room" not in bpy.data.collections
+
+
+@pytest.mark.parametrize("damage", ["no_planes_json", "bad_normal", "not_json", "no_plane_id"])
+def test_malformed_result_leaves_the_scene_unchanged(room_result, counts, damage):
+    _populated_scene()
+    planes_json = room_result / "planes.json"
+    if damage == "no_planes_json":
+        planes_json.unlink()
+    elif damage == "bad_normal":
+        doc = json.loads(planes_json.read_text())
+        doc["planes"][2]["normal"] = [0, 1]
+        planes_json.write_text(json.dumps(doc))
+    elif damage == "not_json":
+        planes_json.write_text("{\"planes\": [")
+    else:
+        from core.plyio import write_ply
+
+        write_ply(room_result / "planar_mesh.ply", np.zeros((3, 3)), np.array([[0, 1, 2]]))
+    before = counts()
+    with pytest.raises(RuntimeError):
+        bpy.ops.airplanes.import_result(directory=str(room_result))
+    assert counts() == before
+
+
+def test_failure_while_building_removes_what_was_built(ext, room_result, counts):
+    """All or nothing inside Blender too: the third plane's geometry cannot be set (its vertex
+    array has the wrong shape), after two planes were already built."""
+    from dataclasses import replace
+
+    data_mod, import_mod = ext("airplanes_blender.result_data"), ext("airplanes_blender.result_import")
+    data = data_mod.read_result(room_result)
+    broken = replace(data.planes[2], vertices=np.zeros((4, 2), np.float32))
+    data = replace(data, planes=[*data.planes[:2], broken])
+    _populated_scene()
+    before = counts()
+    with pytest.raises(RuntimeError, match="array"):  # foreach_set: length mismatch
+        import_mod.build_planes(data, bpy.context.scene)
+    assert counts() == before
+    assert not [m for m in bpy.data.materials if m.name in ("Floor", "Wall")]
+
+
+def test_result_without_planes_is_refused(tmp_path, write_result, counts):
+    folder = write_result(tmp_path / "empty", [], np.zeros((3, 3)), np.array([[0, 1, 2]]),
+                          [-1, -1, -1])
+    before = counts()
+    with pytest.raises(RuntimeError, match="no planes"):
+        bpy.ops.airplanes.import_result(directory=str(folder))
+    assert counts() == before
