@@ -30,3 +30,23 @@ def set_base_color(material: bpy.types.Material, rgba: tuple[float, float, float
             output = tree.nodes.new("ShaderNodeOutputMaterial")
         tree.links.new(bsdf.outputs["BSDF"], output.inputs["Surface"])
     bsdf.inputs["Base Color"].default_value = rgba
+
+
+def set_world_color(world: bpy.types.World, rgb: tuple[float, float, float],
+                    strength: float = 1.0) -> None:
+    """A plain background colour (ambient light in Cycles), with or without a node tree."""
+    world.color = rgb
+    if bpy.app.version < (5, 0, 0) and not world.use_nodes:
+        world.use_nodes = True
+    tree = world.node_tree
+    if tree is None:
+        return
+    background = next((n for n in tree.nodes if n.type == "BACKGROUND"), None)
+    if background is None:
+        background = tree.nodes.new("ShaderNodeBackground")
+        output = next((n for n in tree.nodes if n.type == "OUTPUT_WORLD"), None)
+        if output is None:
+            output = tree.nodes.new("ShaderNodeOutputWorld")
+        tree.links.new(background.outputs["Background"], output.inputs["Surface"])
+    background.inputs["Color"].default_value = (*rgb, 1.0)
+    background.inputs["Strength"].default_value = strength

@@ -20,6 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
@@ -113,7 +114,6 @@ def write_result():
 def _write_result(folder: Path, planes: list[dict], vertices, faces, plane_id,
                  capture: str = "/captures/test-room") -> Path:
     """A result folder as the worker writes it: planar_mesh.ply + planes.json (real files)."""
-    import numpy as np
     from core.plyio import write_ply
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -124,3 +124,44 @@ def _write_result(folder: Path, planes: list[dict], vertices, faces, plane_id,
     (folder / "planes.json").write_text(json.dumps(
         {"version": 1, "capture": capture, "method": "geometry", "planes": planes}))
     return folder
+
+
+def _grid(origin, u, v, nu: int, nv: int):
+    """A (nu x nv) vertex grid spanned by ``u``, ``v``: vertices and triangle faces."""
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    verts = (np.asarray(origin) + i.reshape(-1, 1) * np.asarray(u)
+             + j.reshape(-1, 1) * np.asarray(v))
+    idx = np.arange(nu * nv).reshape(nu, nv)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                            np.stack([a, c, d], -1).reshape(-1, 3)])
+    return verts, faces
+
+
+@pytest.fixture
+def room_result(tmp_path):
+    """Floor z=0 (3x3 grid), wall x=0 (3x2 grid), an unnamed plane y=2 (2x2), a stray vertex
+    with no plane and one face across floor and wall (belongs to neither)."""
+    parts = [_grid((0, 0, 0), (1, 0, 0), (0, 1, 0), 3, 3),
+             _grid((0, 0, 0.5), (0, 1, 0), (0, 0, 1), 3, 2),
+             _grid((0, 2, 0), (1, 0, 0), (0, 0, 1), 2, 2)]
+    vertices, faces, plane_id = [], [], []
+    base = 0
+    for pid, (v, f) in enumerate(parts):
+        vertices.append(v)
+        faces.append(f + base)
+        plane_id += [pid] * len(v)
+        base += len(v)
+    vertices.append([[5.0, 5.0, 5.0]])
+    plane_id.append(-1)
+    faces.append([[0, 9, 1]])  # floor, wall, floor: mixed, dropped
+    vertices, faces = np.concatenate(vertices), np.concatenate(faces)
+    planes = [
+        {"id": 0, "normal": [0, 0, 1], "offset": 0.0, "centroid": [1, 1, 0], "area": 4.0,
+         "vertex_count": 9, "color": [0.9, 0.2, 0.1], "kind": "floor"},
+        {"id": 1, "normal": [1, 0, 0], "offset": 0.0, "centroid": [0, 1, 1], "area": 2.0,
+         "vertex_count": 6, "color": [0.1, 0.6, 0.9], "kind": "wall"},
+        {"id": 2, "normal": [0, -1, 0], "offset": 2.0, "centroid": [0.5, 2, 0.5], "area": 1.0,
+         "vertex_count": 4, "color": [0.3, 0.8, 0.2], "kind": ""},
+    ]
+    return _write_result(tmp_path / "result", planes, vertices, faces, plane_id)

@@ -8,49 +8,6 @@ import bpy
 import numpy as np
 import pytest
 
-COLORS = [(0.9, 0.2, 0.1), (0.1, 0.6, 0.9), (0.3, 0.8, 0.2)]
-
-
-def _grid(origin, u, v, nu: int, nv: int):
-    """A (nu x nv) vertex grid spanned by ``u``, ``v``: vertices and triangle faces."""
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    verts = (np.asarray(origin) + i.reshape(-1, 1) * np.asarray(u)
-             + j.reshape(-1, 1) * np.asarray(v))
-    idx = np.arange(nu * nv).reshape(nu, nv)
-    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                            np.stack([a, c, d], -1).reshape(-1, 3)])
-    return verts, faces
-
-
-@pytest.fixture
-def room_result(tmp_path, write_result):
-    """Floor z=0 (3x3 grid), wall x=0 (3x2 grid), an unnamed plane y=2 (2x2), a stray vertex
-    with no plane and one face across floor and wall (belongs to neither)."""
-    parts = [_grid((0, 0, 0), (1, 0, 0), (0, 1, 0), 3, 3),
-             _grid((0, 0, 0.5), (0, 1, 0), (0, 0, 1), 3, 2),
-             _grid((0, 2, 0), (1, 0, 0), (0, 0, 1), 2, 2)]
-    vertices, faces, plane_id = [], [], []
-    base = 0
-    for pid, (v, f) in enumerate(parts):
-        vertices.append(v)
-        faces.append(f + base)
-        plane_id += [pid] * len(v)
-        base += len(v)
-    vertices.append([[5.0, 5.0, 5.0]])
-    plane_id.append(-1)
-    faces.append([[0, 9, 1]])  # floor, wall, floor: mixed, dropped
-    vertices, faces = np.concatenate(vertices), np.concatenate(faces)
-    planes = [
-        {"id": 0, "normal": [0, 0, 1], "offset": 0.0, "centroid": [1, 1, 0], "area": 4.0,
-         "vertex_count": 9, "color": list(COLORS[0]), "kind": "floor"},
-        {"id": 1, "normal": [1, 0, 0], "offset": 0.0, "centroid": [0, 1, 1], "area": 2.0,
-         "vertex_count": 6, "color": list(COLORS[1]), "kind": "wall"},
-        {"id": 2, "normal": [0, -1, 0], "offset": 2.0, "centroid": [0.5, 2, 0.5], "area": 1.0,
-         "vertex_count": 4, "color": list(COLORS[2]), "kind": ""},
-    ]
-    return write_result(tmp_path / "result", planes, vertices, faces, plane_id)
-
 
 def _principled_color(material):
     bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
@@ -90,11 +47,12 @@ def test_import_builds_one_object_per_plane(room_result, counts):
 
 
 def test_each_plane_has_its_own_visible_colour(room_result):
+    colors = [p["color"] for p in json.loads((room_result / "planes.json").read_text())["planes"]]
     bpy.ops.airplanes.import_result(directory=str(room_result))
     objects = sorted(bpy.data.collections["test-room"].objects, key=lambda o: o["plane_id"])
     materials = [o.active_material for o in objects]
     assert len({m.name for m in materials}) == 3
-    for obj, material, rgb in zip(objects, materials, COLORS):
+    for obj, material, rgb in zip(objects, materials, colors):
         assert tuple(material.diffuse_color) == pytest.approx((*rgb, 1.0))  # Solid view
         assert _principled_color(material) == pytest.approx((*rgb, 1.0))  # renders
         assert tuple(obj.color) == pytest.approx((*rgb, 1.0))
