@@ -1,0 +1,149 @@
+"""Small helpers the format readers share: files, matrices, axis conventions, image sizes.
+
+Every reader converts to the one convention of :mod:`core.capture` (camera-to-world, OpenCV
+camera axes, OpenCV pixel centres) with these helpers, once, when it reads.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import CaptureError
+
+# OpenGL / ARKit / nerfstudio camera axes (x right, y up, z backward) -> OpenCV (x right, y down,
+# z forward): flip the camera's y and z axes, i.e. right-multiply camera-to-world by this.
+GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+# Formats whose pixel coordinates put the centre of the top-left pixel at (0.5, 0.5) (COLMAP,
+# nerfstudio, instant-ngp) give a principal point half a pixel right of and below OpenCV's.
+HALF_PIXEL = 0.5
+
+
+def read_json(path: Path) -> dict:
+    """A JSON object from ``path``; a missing or malformed file is a CaptureError naming it."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CaptureError(f"missing file: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaptureError(f"{path}: cannot read ({exc})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CaptureError(f"{path}: malformed JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise CaptureError(f"{path}: expected a JSON object at the top level")
+    return data
+
+
+def read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    """A whitespace-separated matrix of ``shape`` from a text file."""
+    if not path.is_file():
+        raise CaptureError(f"missing file: {path}")
+    try:
+        m = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise CaptureError(f"{path}: cannot read a {shape[0]}x{shape[1]} matrix ({exc})") from None
+    if m.shape != shape:
+        raise CaptureError(f"{path}: expected a {shape[0]}x{shape[1]} matrix, got shape {m.shape}")
+    return m
+
+
+def as_matrix(value, shape: tuple[int, int], where: str, column_major: bool = False) -> np.ndarray:
+    """A JSON list (nested or flat) as a float matrix of ``shape``."""
+    try:
+        m = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CaptureError(f"{where}: expected {shape[0]}x{shape[1]} numbers") from None
+    if m.size != shape[0] * shape[1]:
+        raise CaptureError(f"{where}: expected {shape[0] * shape[1]} numbers, got {m.size}")
+    return m.reshape(shape, order="F" if column_major else "C")
+
+
+def number(d: dict, key: str, where: str, default=None) -> float:
+    """``d[key]`` as a finite float, or ``default`` when absent (None: the key is required)."""
+    if key not in d:
+        if default is None:
+            raise CaptureError(f"{where}: missing '{key}'")
+        return default
+    try:
+        v = float(d[key])
+    except (TypeError, ValueError):
+        raise CaptureError(f"{where}: '{key}' must be a number, got {d[key]!r}") from None
+    if not np.isfinite(v):
+        raise CaptureError(f"{where}: '{key}' must be finite, got {v}")
+    return v
+
+
+def pinhole(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def quat_wxyz_to_matrix(q) -> np.ndarray:
+    """Rotation matrix of a quaternion (w, x, y, z), normalised first (Hamilton convention)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def natural_key(text: str) -> list:
+    """Sort key that orders 'frame2' before 'frame10'."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", text)]
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(w, h) of an image, from its header where Pillow can read it, else by decoding it."""
+    if not path.is_file():
+        raise CaptureError(f"missing image: {path}")
+    try:
+        from PIL import Image  # ships with scikit-image; reads the header only
+
+        with Image.open(path) as im:
+            return im.size
+    except Exception:  # noqa: BLE001 - any failure falls back to a full decode
+        pass
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise CaptureError(f"unreadable or corrupt image: {path}")
+    return image.shape[1], image.shape[0]
+
+
+def check_size(path: Path, expected: tuple[int, int], what: str = "image") -> None:
+    """Raise naming ``path`` when its image size is not ``expected`` (w, h)."""
+    size = image_size(path)
+    if tuple(size) != tuple(expected):
+        raise CaptureError(
+            f"{path}: {what} is {size[0]}x{size[1]} but the capture says "
+            f"{expected[0]}x{expected[1]} (mixed resolutions are not supported within one camera)")
+
+
+def listing(names: list[str], most: int = 10) -> str:
+    """'a, b, c ...': the first ``most`` names, for a warning."""
+    return ", ".join(names[:most]) + (" ..." if len(names) > most else "")
+
+
+def resolve_file(base: Path, name: str, where: str, suffixes: tuple[str, ...] = ()) -> Path:
+    """``base / name`` (absolute names kept), trying ``suffixes`` when it has no extension."""
+    path = Path(name)
+    path = path if path.is_absolute() else base / path
+    if path.is_file():
+        return path
+    for suffix in suffixes if not path.suffix else ():
+        if path.with_suffix(suffix).is_file():
+            return path.with_suffix(suffix)
+    raise CaptureError(f"{where}: missing file {path}")
