@@ -38,7 +38,8 @@ def preferences(context: bpy.types.Context | None = None) -> AirPlanesPreference
 def worker_python(context: bpy.types.Context | None = None) -> tuple[str, str]:
     """``(interpreter, where it came from)`` for the worker, preferences first."""
     prefs = preferences(context)
-    return resolve_python(prefs.python_path if prefs is not None else "")
+    configured = prefs.python_path.strip() if prefs is not None else ""
+    return resolve_python(bpy.path.abspath(configured) if configured else "")
 
 
 def register() -> None:

@@ -3,6 +3,7 @@ ended in the scene's settings. The operators in ``operators/`` drive this, modal
 
 from __future__ import annotations
 
+import atexit
 import tempfile
 from pathlib import Path
 
@@ -82,6 +83,11 @@ def cancel_active() -> bool:
         return False
     job.cancel()
     return True
+
+
+# Blender cancels modal operators when it quits; a script that exits while a job runs must not
+# leave the worker behind either.
+atexit.register(cancel_active)
 
 
 def run_blocking(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:

@@ -17,6 +17,7 @@ Which interpreter, first match wins:
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,15 +36,24 @@ def _venv_python(root: Path) -> Path:
     return root / ".venv" / "bin" / "python"
 
 
+def _absolute(python: str) -> str:
+    # The worker starts in the extension's folder, where a relative path would mean something
+    # else: anchor it to the current folder now. A bare name ("python3") is looked up on PATH.
+    python = os.path.expanduser(python.strip())
+    if os.sep in python or (os.altsep and os.altsep in python):
+        return os.path.abspath(python)
+    return shutil.which(python) or python
+
+
 def resolve_python(configured: str = "") -> tuple[str, str]:
     """``(interpreter, where it came from)`` following the order in this module's docstring."""
     if configured.strip():
-        return str(Path(configured.strip()).expanduser()), "preferences"
+        return _absolute(configured), "preferences"
     venv = _venv_python(extension_root())
     if venv.exists():
         return str(venv), "repository .venv"
     if os.environ.get(ENV_PYTHON, "").strip():
-        return os.environ[ENV_PYTHON].strip(), ENV_PYTHON
+        return _absolute(os.environ[ENV_PYTHON]), ENV_PYTHON
     return sys.executable, "Blender's Python"
 
 

@@ -179,6 +179,10 @@ def test_worker_python_resolution_order(ext, monkeypatch):
         assert prefs_mod.worker_python() == ("/env/python", "AIRPLANES_PYTHON")
         prefs.python_path = "/prefs/python"
         assert prefs_mod.worker_python() == ("/prefs/python", "preferences")
+        # The worker starts in the extension's folder: relative paths are anchored here first.
+        prefs.python_path = ""
+        monkeypatch.setenv("AIRPLANES_PYTHON", "venv/bin/python")
+        assert prefs_mod.worker_python()[0] == os.path.abspath("venv/bin/python")
         monkeypatch.delenv("AIRPLANES_PYTHON")
         prefs.python_path = ""
         assert prefs_mod.worker_python()[0] == sys.executable

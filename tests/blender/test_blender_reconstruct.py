@@ -145,9 +145,12 @@ def test_cancel_stops_the_real_worker(ext, capture, tmp_path, counts):
         time.sleep(0.05)
     assert not _group_alive(job.pid)
     assert not (out / "planes.json").exists()
+    # SIGTERM first: the worker removed its staging folder before it exited.
+    assert not out.exists() or not list(out.glob(".staging-*"))
     assert counts() == before
 
 
+@pytest.mark.slow
 def test_headless_script_writes_blend_and_png(capture, worker_python, tmp_path):
     """tools/headless.py in a fresh Blender process (this interpreter's bpy), as the README runs
     it: installs this checkout's build into its own user folder, reconstructs, renders, saves."""
