@@ -2,8 +2,8 @@
 
 Modelled on the ``CommandHandle`` of Blender's extension manager (bl_pkg): the child writes one
 JSON object per line on stdout (the protocol in ``core/progress.py``), a reader thread turns those
-lines into messages on a queue, and the UI drains the queue from a timer with :meth:`WorkerJob.poll`,
-so nothing here ever waits on the child. In background mode :meth:`WorkerJob.run_to_end` runs the
+lines into messages on a queue, and the UI drains the queue from a timer with
+:meth:`WorkerJob.poll`, so nothing here ever waits on the child. In background mode :meth:`WorkerJob.run_to_end` runs the
 same job blocking.
 
 The child gets its own session (``start_new_session``) and hence its own process group, so that
@@ -78,7 +78,7 @@ class JobResult:
 
 
 def parse_line(line: str) -> WorkerMessage | None:
-    """The protocol message on ``line``, or None when it is not one (plain output is kept as log)."""
+    """The protocol message on ``line``, or None when it is not one (plain output: a log)."""
     line = line.strip()
     if not line.startswith("{"):
         return None

@@ -41,18 +41,20 @@ def resolve_paths(settings: AirPlanesSettings, capture: str = "", output: str = 
     """The capture folder and the output folder, from operator arguments or the settings."""
     capture_str = bpy.path.abspath(capture or settings.capture_path).strip()
     if not capture_str:
-        raise ReconstructionError("no capture set: choose the capture folder in the AirPlanes panel")
+        raise ReconstructionError("no capture set: choose the capture folder in the panel")
     capture_path = Path(capture_str).expanduser().resolve()
     if not capture_path.is_dir():
         raise ReconstructionError(f"capture folder not found: {capture_path}")
     output_str = bpy.path.abspath(output or settings.output_dir).strip()
-    out = Path(output_str).expanduser().resolve() if output_str else default_output_dir(capture_path)
+    if not output_str:
+        return capture_path, default_output_dir(capture_path)
+    out = Path(output_str).expanduser().resolve()
     return capture_path, out
 
 
 def start(context: bpy.types.Context, settings: AirPlanesSettings, capture: Path, out: Path
           ) -> WorkerJob:
-    """Start the worker on ``capture`` writing into ``out``; raise ReconstructionError if it can't."""
+    """Start the worker on ``capture`` writing into ``out``; ReconstructionError if it can't."""
     global _active
     if active_job() is not None:
         raise ReconstructionError("a reconstruction is already running")

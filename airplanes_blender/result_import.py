@@ -26,12 +26,17 @@ class ImportedPlanes:
     objects: list[bpy.types.Object]
 
 
+# Kinds that say nothing a name should carry: such planes are named by id.
+_UNNAMED_KINDS = {"", "other", "unknown", "none"}
+
+
 def plane_name(plane: PlaneRecord) -> str:
     """"Floor", "Wall", "Table top" from the plane's kind, else "Plane.007" from its id.
 
     Blender numbers repeats itself (Wall, Wall.001...)."""
-    if plane.kind:
-        return plane.kind.replace("_", " ").strip().capitalize()
+    kind = plane.kind.replace("_", " ").strip()
+    if kind.lower() not in _UNNAMED_KINDS:
+        return kind.capitalize()
     return f"Plane.{plane.id:03d}"
 
 

@@ -2,7 +2,8 @@
 
 The worker is ``python -m core reconstruct CAPTURE --out DIR ...`` run from the extension's root
 folder, the one holding ``core/`` next to ``airplanes_blender/``: the installed extension ships
-the engine, and the interpreter only has to bring the engine's dependencies (torch, scikit-image...).
+the engine, and the interpreter only has to bring the engine's dependencies (torch,
+scikit-image...).
 
 Which interpreter, first match wins:
 

@@ -79,7 +79,8 @@ def ext():
 
 @pytest.fixture
 def counts():
-    """``counts()``: what an unchanged scene keeps, the numbers of each datablock an import makes."""
+    """``counts()``: the number of each kind of datablock an import makes (and a failed one
+    must not)."""
     return _counts
 
 

@@ -112,7 +112,8 @@ def test_failure_while_building_removes_what_was_built(ext, room_result, counts)
     array has the wrong shape), after two planes were already built."""
     from dataclasses import replace
 
-    data_mod, import_mod = ext("airplanes_blender.result_data"), ext("airplanes_blender.result_import")
+    data_mod = ext("airplanes_blender.result_data")
+    import_mod = ext("airplanes_blender.result_import")
     data = data_mod.read_result(room_result)
     broken = replace(data.planes[2], vertices=np.zeros((4, 2), np.float32))
     data = replace(data, planes=[*data.planes[:2], broken])
@@ -131,3 +132,18 @@ def test_result_without_planes_is_refused(tmp_path, write_result, counts):
     with pytest.raises(RuntimeError, match="no planes"):
         bpy.ops.airplanes.import_result(directory=str(folder))
     assert counts() == before
+
+
+def test_plane_names_come_from_kinds(ext):
+    data_mod = ext("airplanes_blender.result_data")
+    import_mod = ext("airplanes_blender.result_import")
+    empty = np.zeros((0, 3), np.float32)
+
+    def name(kind: str, pid: int = 7) -> str:
+        plane = data_mod.PlaneRecord(pid, (0, 0, 1), 0.0, (0, 0, 0), 0.0, None, kind, empty,
+                                     np.zeros((0, 3), np.int32))
+        return import_mod.plane_name(plane)
+
+    assert [name("floor"), name("wall"), name("table_top"), name("ceiling")] == [
+        "Floor", "Wall", "Table top", "Ceiling"]
+    assert name("") == name("other") == "Plane.007"
