@@ -1,0 +1,55 @@
+"""The one registry of benchmarked methods: a name, the worker's arguments, the scene variant.
+
+A method is run as ``python -m core reconstruct SCENE --out DIR *worker_args`` on the scene variant
+it names (``clean``: exact sensor depth; ``noisy``: the ``--depth-noise`` sensor model, clean depth
+kept under ``gt/depth_clean`` for the evaluation). ``{scene}`` in an argument is replaced by the
+scene folder, so an oracle can point the worker at the scene's ground truth (for example
+``("--instances", "{scene}/gt/instances")``).
+
+To add a row to the benchmark table, add one :class:`Method` to ``METHODS``; nothing else changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+VARIANTS = ("clean", "noisy")
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    worker_args: tuple[str, ...]
+    variant: str = "clean"
+    description: str = ""
+    default: bool = True  # part of a run that names no --methods
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"method {self.name}: variant must be one of {VARIANTS}")
+
+    def args_for(self, scene: Path) -> list[str]:
+        return [a.replace("{scene}", str(scene)) for a in self.worker_args]
+
+
+METHODS: dict[str, Method] = {m.name: m for m in [
+    Method("geometry", ("--method", "geometry"), "clean",
+           "geometry-only sequential RANSAC (distance + normal test) on exact sensor depth"),
+    Method("geometry-noisy", ("--method", "geometry"), "noisy",
+           "geometry-only sequential RANSAC on the Kinect-like noisy depth"),
+]}
+
+
+def resolve(names: str | None) -> list[Method]:
+    """Methods named in a comma-separated list (all default ones for None or empty)."""
+    if not names:
+        return [m for m in METHODS.values() if m.default]
+    out = []
+    for name in (n.strip() for n in names.split(",")):
+        if not name:
+            continue
+        if name not in METHODS:
+            raise KeyError(f"unknown method {name!r}; known: {', '.join(METHODS)}")
+        out.append(METHODS[name])
+    return out

@@ -1,0 +1,147 @@
+"""The benchmark: its registry, splits, scene cache and table, and a two-scene smoke run."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from core.benchmark import cli
+from core.benchmark.methods import METHODS, Method, resolve
+from core.benchmark.splits import SPLITS, SceneSpec, default_cache, scene_dir, synth_command
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_methods_registry():
+    assert {"geometry", "geometry-noisy"} <= set(METHODS)
+    assert METHODS["geometry"].variant == "clean" and METHODS["geometry-noisy"].variant == "noisy"
+    assert METHODS["geometry"].worker_args == ("--method", "geometry")
+    assert [m.name for m in resolve("geometry-noisy, geometry")] == ["geometry-noisy", "geometry"]
+    assert resolve(None) == [m for m in METHODS.values() if m.default]
+    with pytest.raises(KeyError, match="unknown method"):
+        resolve("geometry,nope")
+    oracle = Method("oracle", ("--instances", "{scene}/gt/instances"))
+    assert oracle.args_for(Path("/s")) == ["--instances", "/s/gt/instances"]
+    with pytest.raises(ValueError):
+        Method("x", (), variant="blurry")
+
+
+def test_splits_are_fixed_disjoint_and_mix_presets():
+    val, test = SPLITS["val"], SPLITS["test"]
+    assert len(val) >= 10 and len(test) >= 10
+    assert not {s.seed for s in val} & {s.seed for s in test}
+    for split in (val, test):
+        assert len({s.preset for s in split[:2]}) == 2  # a two-scene smoke run sees two kinds
+        assert len({s.preset for s in split}) >= 4
+    if importlib.util.find_spec("core.synth.presets"):
+        from core.synth.presets import PRESETS
+
+        assert {s.preset for s in val + test} <= set(PRESETS)
+
+
+def test_scene_cache_names_and_generator_command(tmp_path, monkeypatch):
+    spec = SceneSpec(1000, "simple")
+    assert scene_dir(tmp_path, "val", spec, False, None, []) == tmp_path / "val" / "1000-simple"
+    noisy = scene_dir(tmp_path, "val", spec, True, 12, ["--size", "160x120"])
+    assert noisy.parent == tmp_path / "val" and noisy.name.startswith("1000-simple-noisy-f12-x")
+    assert noisy != scene_dir(tmp_path, "val", spec, True, 12, ["--size", "320x240"])
+    cmd = synth_command(tmp_path / "o", spec, True, 12, ["--size", "160x120"])
+    assert cmd[:4] == [sys.executable, "-m", "core", "synth"]
+    assert cmd[4:] == [str(tmp_path / "o"), "--seed", "1000", "--preset", "simple",
+                       "--depth-noise", "--frames", "12", "--size", "160x120"]
+    monkeypatch.setenv("AIRPLANES_CACHE", str(tmp_path / "c"))
+    assert default_cache() == tmp_path / "c"
+    monkeypatch.delenv("AIRPLANES_CACHE")
+    assert default_cache().name == "synth"
+
+
+def _row(method, chamfer, ok=True, seconds=2.0):
+    row = {"method": method, "ok": ok}
+    if ok:
+        row.update(geometry={"chamfer": chamfer, "f1": 50.0},
+                   segmentation={"voi": 1.0, "ri": 0.9, "sc": 0.5},
+                   planar={"fidelity": 3.0, "accuracy": 4.0, "chamfer": 3.5}, seconds=seconds,
+                   stage_seconds={"fusion": seconds / 2, "grouping": seconds / 2})
+    return row
+
+
+def test_summary_means_metrics_and_takes_median_seconds():
+    methods = resolve("geometry,geometry-noisy")
+    rows = [_row("geometry", 2.0, seconds=1.0), _row("geometry", 4.0, seconds=3.0),
+            _row("geometry", 0, ok=False), _row("geometry-noisy", 5.0, seconds=10.0)]
+    summary = cli.summarise(rows, methods)
+    g = summary["geometry"]
+    assert g["geometry.chamfer"] == 3.0 and g["scored"] == 2 and g["failed"] == 1
+    assert g["median_seconds"] == 2.0
+    assert g["median_stage_seconds"] == {"fusion": 1.0, "grouping": 1.0}
+    table = cli.format_tables(summary)
+    lines = table.splitlines()
+    assert lines[0].startswith(
+        "| method | scenes | chamfer ↓ | F1 ↑ | VOI ↓ | RI ↑ | SC ↑ | fidelity ↓ | accuracy ↓")
+    assert ("| geometry | 2 (1 failed) | 3.00 | 50.00 | 1.000 | 0.900 | 0.500 | 3.00 | 4.00 | 3.50 "
+            "| 2.0 |") in lines
+    assert "| method | fusion | grouping |" in table
+
+
+def test_bad_method_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--split", "val", "--methods", "nope"])
+    assert exc.value.code == 2 and "unknown method" in capsys.readouterr().err
+
+
+def test_a_failed_worker_run_is_reported_not_raised(tmp_path):
+    if not (REPO / "core" / "reconstruct_cli.py").is_file():
+        pytest.skip("core/reconstruct_cli.py does not exist yet")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.json").write_text("{}")  # a stale result must not be taken for this run's
+    run = cli.run_worker(METHODS["geometry"], tmp_path / "no-such-scene", out, timeout=120)
+    assert not run["ok"] and "not found" in run["error"] and run["report"] is None
+
+
+def _pipeline_missing() -> str | None:
+    """Why the smoke run cannot run yet (the generator or the worker is still being written)."""
+    for path in ("core/reconstruct_cli.py", "core/synth/cli.py"):
+        if not (REPO / path).is_file():
+            return f"{path} does not exist yet"
+    for module in ("core.tsdf", "core.meshing", "core.grouping", "core.planarize"):
+        if importlib.util.find_spec(module) is None:
+            return f"the worker's stage module {module} does not exist yet"
+    r = subprocess.run([sys.executable, "-m", "core", "synth", "--help"], cwd=REPO,
+                       capture_output=True, text=True, timeout=60, check=False)
+    if r.returncode != 0:
+        return f"`python -m core synth --help` fails: {r.stderr.strip()[-300:]}"
+    return None
+
+
+@pytest.mark.slow
+def test_two_scene_smoke_run(tmp_path):
+    why = _pipeline_missing()
+    if why:
+        pytest.skip(why)
+    out = tmp_path / "bench.json"
+    cmd = [sys.executable, "-m", "core", "benchmark", "--split", "val", "--scenes", "2",
+           "--frames", "12", "--synth-args=--size 160x120 --renderer raster --gt-spacing 0.04",
+           "--points", "50000", "--cache", str(tmp_path / "cache"), "--json", str(out)]
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900, check=False)
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    assert "| method | scenes | chamfer ↓ |" in r.stdout
+    assert "| geometry | 2 |" in r.stdout and "| geometry-noisy | 2 |" in r.stdout
+    doc = json.loads(out.read_text())
+    assert len(doc["rows"]) == 4 and all(row["ok"] for row in doc["rows"])
+    for row in doc["rows"]:
+        for _, group, key, _ in cli.COLUMNS:
+            assert math.isfinite(row[group][key]), (row["scene"], row["method"], group, key)
+        assert row["seconds"] > 0 and row["stage_seconds"]
+    noisy = [r for r in doc["rows"] if r["method"] == "geometry-noisy"]
+    assert all(Path(r["scene_dir"], "gt", "depth_clean").is_dir() for r in noisy)
+    # A second run reuses the cached scenes (nothing generated again).
+    r2 = subprocess.run(cmd[:-2] + ["--methods", "geometry", "--scenes", "1"], cwd=REPO,
+                        capture_output=True, text=True, timeout=600, check=False)
+    assert r2.returncode == 0 and "generating" not in r2.stderr
