@@ -60,12 +60,12 @@ def render_depth(pose: np.ndarray) -> np.ndarray:
 
 
 def camera_path(n: int) -> list[np.ndarray]:
-    """Cameras on a circle around the table, looking at the walls and down at the table."""
+    """Cameras on a circle around the table, looking across it at the far walls and the floor."""
     poses = []
     for i in range(n):
         a = 2 * np.pi * i / n
         eye = np.array([2.0 + 0.9 * np.cos(a), 1.5 + 0.6 * np.sin(a), 1.6])
-        target = np.array([2.0 + 3.0 * np.cos(a + 0.6), 1.5 + 3.0 * np.sin(a + 0.6), 0.6])
+        target = np.array([2.0 - 2.0 * np.cos(a + 0.3), 1.5 - 1.4 * np.sin(a + 0.3), 0.2])
         poses.append(look_at(eye, target))
     return poses
 
