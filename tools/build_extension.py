@@ -15,7 +15,6 @@ import argparse
 import fnmatch
 import os
 import sys
-import tomllib
 import zipfile
 from pathlib import Path
 
@@ -28,6 +27,10 @@ REQUIRED = ("schema_version", "id", "version", "name", "tagline", "maintainer", 
 
 
 def read_manifest(root: Path = ROOT) -> dict:
+    try:
+        import tomllib  # Python 3.11+, as bundled with Blender 4.2 and later
+    except ImportError:
+        raise SystemExit("tools/build_extension.py needs Python 3.11 or newer") from None
     with open(root / MANIFEST, "rb") as fh:
         manifest = tomllib.load(fh)
     missing = [k for k in REQUIRED if k not in manifest]
