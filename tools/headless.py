@@ -41,7 +41,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--no-install", action="store_true",
                    help="use the extension already installed instead of this checkout's")
     p.add_argument("--save-preferences", action="store_true",
-                   help="save Blender's preferences so the extension stays enabled")
+                   help="save Blender's preferences so the extension stays enabled, with the "
+                        "worker's Python as its preference")
     return p.parse_args(argv)
 
 
@@ -79,6 +80,10 @@ def main(argv: list[str]) -> int:
 
     package = ensure_extension(install=not args.no_install)
     if args.save_preferences:
+        # Remember the worker's interpreter: an extension installed from its zip has no .venv
+        # beside it, so Blender started by hand finds the worker through this preference.
+        prefs = bpy.context.preferences.addons[EXTENSION].preferences
+        prefs.python_path = os.environ.get("AIRPLANES_PYTHON", "")
         bpy.ops.wm.save_userpref()
     batch = importlib.import_module(f"{package.__name__}.airplanes_blender.batch")
     bpy.ops.wm.read_homefile(use_empty=True)

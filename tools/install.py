@@ -1,0 +1,47 @@
+"""Set up everything and run the main job on the shipped sample: ``python3 tools/install.py``.
+
+1. creates ``.venv`` with the worker's and Blender's dependencies (tools/envs.py);
+2. builds the extension zip and installs it into Blender (the bpy module in ``.venv``, and the
+   ``blender`` on PATH when there is one), with the worker's Python saved in its preferences;
+3. reconstructs ``samples/simple-room`` through the extension's own operators, writing
+   ``out/demo/simple-room.blend`` and a Cycles render ``out/demo/simple-room.png``.
+
+Run it again at any time: finished steps are skipped (``--capture`` picks another capture).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from envs import REPO, ensure_main_venv
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="tools/install.py", description=__doc__.splitlines()[0])
+    p.add_argument("--capture", type=Path, default=REPO / "samples" / "simple-room")
+    p.add_argument("--out", type=Path, default=REPO / "out" / "demo")
+    args = p.parse_args(argv)
+    python = ensure_main_venv()
+    name = args.capture.resolve().name
+    blend, png = args.out / f"{name}.blend", args.out / f"{name}.png"
+    headless = [str(REPO / "tools" / "headless.py"), str(args.capture), "--blend", str(blend),
+                "--png", str(png), "--worker-python", str(python), "--save-preferences"]
+    print("+ reconstructing", args.capture, flush=True)
+    code = subprocess.run([str(python), *headless], cwd=REPO).returncode
+    blender = shutil.which("blender")
+    if code == 0 and blender:
+        print(f"+ installing into {blender}", flush=True)
+        # The same script under real Blender installs the extension there too.
+        code = subprocess.run([blender, "-b", "--python-exit-code", "1", "--python", headless[0],
+                               "--", *headless[1:]], cwd=REPO).returncode
+    if code == 0:
+        print(f"done: {blend} and {png}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
