@@ -11,11 +11,9 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import cv2
-import numpy as np
-
 from ..capture import Capture, Frame, scale_intrinsics, validate_intrinsics, validate_pose
 from ..errors import CaptureError
+from .common import image_size, read_matrix
 
 LOOKS_FOR = "frame-NNNNNN.color.jpg|png + frame-NNNNNN.pose.txt files and camera-intrinsics.txt"
 _COLOR = re.compile(r"^(frame-\d+)\.color\.(jpg|jpeg|png)$", re.IGNORECASE)
@@ -26,41 +24,22 @@ def looks_like(path: Path) -> bool:
         _COLOR.match(p.name) for p in path.iterdir())
 
 
-def _read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
-    try:
-        m = np.loadtxt(path, dtype=np.float64)
-    except (OSError, ValueError) as exc:
-        raise CaptureError(f"{path}: cannot read a {shape[0]}x{shape[1]} matrix ({exc})") from None
-    if m.shape != shape:
-        raise CaptureError(f"{path}: expected a {shape[0]}x{shape[1]} matrix, got shape {m.shape}")
-    return m
-
-
-def _image_size(path: Path) -> tuple[int, int]:
-    """(w, h) of an image, read from its header when possible."""
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise CaptureError(f"unreadable or corrupt image: {path}")
-    return image.shape[1], image.shape[0]
-
-
 def read(path: Path) -> Capture:
-    K = _read_matrix(path / "camera-intrinsics.txt", (3, 3))
+    K = read_matrix(path / "camera-intrinsics.txt", (3, 3))
     colors = sorted((m.group(1), p) for p in path.iterdir() if (m := _COLOR.match(p.name)))
     if not colors:
         raise CaptureError(f"{path}: no frame-NNNNNN.color.* images")
     # Sizes from the first frame; every frame is checked again when it is loaded.
-    color_size = _image_size(colors[0][1])
+    color_size = image_size(colors[0][1])
     validate_intrinsics(K, color_size, str(path / "camera-intrinsics.txt"))
     first_depth = path / f"{colors[0][0]}.depth.png"
-    depth_size = _image_size(first_depth) if first_depth.is_file() else None
+    depth_size = image_size(first_depth) if first_depth.is_file() else None
     frames = []
     for name, color_path in colors:
         pose_path = path / f"{name}.pose.txt"
         if not pose_path.is_file():
             raise CaptureError(f"frame {name}: missing pose file {pose_path}")
-        pose = validate_pose(_read_matrix(pose_path, (4, 4)), str(pose_path))
+        pose = validate_pose(read_matrix(pose_path, (4, 4)), str(pose_path))
         depth_path = path / f"{name}.depth.png"
         has_depth = depth_size is not None
         if has_depth and not depth_path.is_file():
