@@ -365,7 +365,8 @@ def sequential_ransac(points, normals, test: InlierTest | str = "geometry",
     hypothesis is scored with ``test`` (successively, see :func:`select_hypothesis`); the best
     one's inliers become the plane and leave the pool. Stops after ``max_planes`` planes, or when
     the best plane has fewer than ``min_inliers`` inliers. ``generator`` (CPU) defaults to one
-    seeded with ``params.seed``; ``device`` (default CPU) is where the scoring runs.
+    seeded with ``params.seed``; ``device`` (default CPU) is where the scoring runs. Normals are
+    renormalised; vertices with non-finite data or a zero normal stay unlabelled.
     """
     params = params or GroupingParams()
     test = _resolve_test(test)
@@ -376,22 +377,33 @@ def sequential_ransac(points, normals, test: InlierTest | str = "geometry",
         pts = _tensor(points, device).reshape(-1, 3)
         num = pts.shape[0]
         labels = torch.full((num,), -1, dtype=torch.int64, device=device)
-        if num:
+        nrm = _tensor(normals, device).reshape(num, 3)
+        emb = None if embeddings is None else _tensor(embeddings, device).reshape(num, -1)
+        # vertices with a non-finite value or a degenerate normal never join or seed a plane
+        # (a zero normal would put every vertex at distance 0 of its hypothesis)
+        length = nrm.norm(dim=1)
+        valid = torch.isfinite(pts).all(dim=1) & torch.isfinite(length) & (length > 1e-6)
+        if emb is not None:
+            valid &= torch.isfinite(emb).all(dim=1)
+        index = valid.nonzero().squeeze(1)
+        if len(index):
+            pts = pts.index_select(0, index)
             pts = pts - pts.mean(dim=0, keepdim=True)
-            nrm = _tensor(normals, device).reshape(num, 3)
-            emb = None if embeddings is None else _tensor(embeddings, device).reshape(num, -1)
+            nrm = nrm.index_select(0, index) / length.index_select(0, index)[:, None]
+            emb = None if emb is None else emb.index_select(0, index)
             pool = VertexSet(pts, nrm, emb)
-            _ransac_loop(test, pool, labels, params, generator, progress)
+            _ransac_loop(test, pool, index, labels, params, generator, progress)
     return _numpy(labels)
 
 
-def _ransac_loop(test: InlierTest, pool: VertexSet, labels: torch.Tensor, params: GroupingParams,
-                 generator: torch.Generator, progress: ProgressCallback | None) -> None:
-    """The sequential loop: writes plane numbers into ``labels`` in place."""
+def _ransac_loop(test: InlierTest, pool: VertexSet, remaining: torch.Tensor, labels: torch.Tensor,
+                 params: GroupingParams, generator: torch.Generator,
+                 progress: ProgressCallback | None) -> None:
+    """The sequential loop: writes plane numbers into ``labels`` in place; ``remaining`` is the
+    vertex index of each pool entry (the pool and it shrink together)."""
     num = len(labels)
     n_hyp = int(params.hypotheses)
     device = pool.points_t.device
-    remaining = torch.arange(num, device=device)  # compact index of the pool's vertices
     for k in range(int(params.max_planes)):
         r = remaining.shape[0]
         if r < params.min_inliers or r == 0:

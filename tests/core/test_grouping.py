@@ -403,3 +403,32 @@ def test_stop_test_is_exact_despite_sampled_scoring():
     # the same hypotheses scored exactly from the start pick the same plane
     exact = sequential_ransac(pts, nrm, "geometry", GroupingParams(score_stages=(), hypotheses=2000))
     np.testing.assert_array_equal(labels, exact)
+
+
+def test_progress_and_geometry_propagation_option(room):
+    seen = []
+    labels = group_planes(room["points"], room["normals"], room["edges"],
+                          progress=lambda f, msg: seen.append((f, msg)))
+    fractions = [f for f, _ in seen]
+    assert fractions[0] == 0.0 and fractions[-1] == 1.0
+    assert all(0.0 <= a <= b <= 1.0 for a, b in zip(fractions, fractions[1:]))
+    assert all(isinstance(m, str) and m for _, m in seen)
+    # propagate_geometry grows the planes into the corner rows RANSAC left out (nearest normal)
+    grown = group_planes(room["points"], room["normals"], room["edges"],
+                         params=GroupingParams(propagate_geometry=True))
+    assert (grown >= 0).sum() > (labels >= 0).sum()
+    assert grown.max() + 1 == 7
+
+
+def test_degenerate_vertices_stay_unlabelled(room):
+    pts, nrm = room["points"].copy(), room["normals"].copy()
+    nrm[::50] = 0.0
+    nrm[1::50] = np.nan
+    pts[2::50] = np.inf
+    labels = group_planes(pts, nrm, room["edges"])
+    assert np.all(labels[::50] == -1) and np.all(labels[1::50] == -1) and np.all(labels[2::50] == -1)
+    assert labels.max() + 1 == 7
+    emb = np.zeros((len(pts), 3), np.float32)
+    emb[3::50] = np.nan
+    raw = sequential_ransac(pts, nrm, "embedding", embeddings=emb)
+    assert np.all(raw[::50] == -1) and np.all(raw[3::50] == -1)
