@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 
 METHODS = ("geometry",)
+UP_AXES = ("auto", "+x", "-x", "+y", "-y", "+z", "-z")
 
 
 @dataclass
@@ -26,6 +27,8 @@ class ReconstructionConfig:
     memory_budget_gib: float | None = None
     # Grouping (NOTES.md step 4).
     seed: int = 0
+    # World up axis for plane kinds and Z-up alignment: "auto" or one of +x -x +y -y +z -z.
+    up: str = "auto"
     device: str = "auto"
 
     def to_dict(self) -> dict:

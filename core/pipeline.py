@@ -16,6 +16,7 @@ from .capture import Capture
 from .colors import plane_colors
 from .config import ReconstructionConfig
 from .errors import EmptyResultError, MemoryBudgetError
+from .gravity import capture_up, plane_kinds, z_up_alignment
 from .images import depth_intrinsics, load_depth, working_size
 from .keyframes import select_keyframes
 from .output import ResultWriter
@@ -123,6 +124,8 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
 
 def write_results(writer: ResultWriter, capture: Capture, keep: list[int],
                   config: ReconstructionConfig, mesh, planar, device: str, progress: Progress) -> dict:
+    up = world_up(capture, planar, config.up)
+    kinds = plane_kinds(planar.normals, planar.centroids, planar.areas, up)
     colors = plane_colors(len(planar.normals))
     rgb = (colors[planar.plane_id] * 255).round().astype(np.uint8)
     write_ply(writer.path("planar_mesh.ply"), planar.vertices, planar.faces, {
@@ -133,10 +136,12 @@ def write_results(writer: ResultWriter, capture: Capture, keep: list[int],
     planes = [{
         "id": i, "normal": planar.normals[i].tolist(), "offset": float(planar.offsets[i]),
         "centroid": planar.centroids[i].tolist(), "area": float(planar.areas[i]),
-        "vertex_count": int(planar.vertex_counts[i]), "color": colors[i].tolist(), "kind": "",
+        "vertex_count": int(planar.vertex_counts[i]), "color": colors[i].tolist(), "kind": str(kinds[i]),
     } for i in range(len(planar.normals))]
     writer.write_json("planes.json", {"version": 1, "capture": str(capture.root),
-                                      "method": config.method, "planes": planes})
+                                      "method": config.method, "up": up.tolist(),
+                                      "z_up_alignment": z_up_alignment(up).tolist(),
+                                      "planes": planes})
     summary = {"planes": len(planes), "keyframes": len(keep), "frames": len(capture.frames),
                "mesh_vertices": int(len(mesh.vertices)),
                "planar_vertices": int(len(planar.vertices))}
@@ -148,6 +153,17 @@ def write_results(writer: ResultWriter, capture: Capture, keep: list[int],
         "total_seconds": sum(progress.stage_seconds.values()), "counts": summary,
         "device": device, "libraries": library_versions()})
     return summary
+
+
+def world_up(capture: Capture, planar, override: str = "auto") -> np.ndarray:
+    """The capture's up vector: ``override`` (e.g. "+z", "-y") or estimated from the cameras and
+    refined by the largest near-horizontal plane (the floor or ceiling)."""
+    if override != "auto":
+        axis = np.zeros(3)
+        axis["xyz".index(override[-1])] = -1.0 if override.startswith("-") else 1.0
+        return axis
+    by_area = np.argsort(-planar.areas, kind="stable")
+    return capture_up(capture, floor_normal_candidates=planar.normals[by_area])
 
 
 def library_versions() -> dict:

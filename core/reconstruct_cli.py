@@ -11,7 +11,7 @@ import signal
 import sys
 import traceback
 
-from .config import METHODS, ReconstructionConfig
+from .config import METHODS, UP_AXES, ReconstructionConfig
 from .errors import AirPlanesError
 from .progress import Progress
 
@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="degrees of camera rotation that make a new keyframe")
     p.add_argument("--memory-budget-gib", type=float, default=None,
                    help="refuse volumes larger than this (default: from free memory)")
+    p.add_argument("--up", choices=UP_AXES, default=d.up,
+                   help="world up axis of the capture (default: from the cameras and the floor)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
     return p
@@ -51,7 +53,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         method=args.method, voxel_size=args.voxel_size, max_depth=args.max_depth,
         max_width=args.max_width, max_keyframes=args.max_keyframes,
         keyframe_translation=args.keyframe_translation, keyframe_rotation_deg=args.keyframe_rotation,
-        memory_budget_gib=args.memory_budget_gib, seed=args.seed, device=args.device)
+        memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up, device=args.device)
 
 
 def main(argv: list[str]) -> int:
