@@ -1,0 +1,124 @@
+"""Camera-frame normals and local planarity from a depth map (vectorised, no pixel loops).
+
+- :func:`backproject`: (H, W, 3) camera-frame points ``z * K^-1 [u, v, 1]`` (OpenCV axes).
+- :func:`normals_from_depth`: the point map is box-filtered over ``window`` x ``window`` pixels
+  (valid pixels only, normalised by the valid count), then the normal is the cross product of the
+  central differences of the smoothed points ``step`` pixels apart in x and in y. A box average of
+  coplanar points stays on the plane, so a planar depth map gives its exact normal away from its
+  border; noise is averaged over the window. Normals point towards the camera (``n . p < 0``).
+  Pixels whose difference stencil reaches invalid depth, or crosses a depth jump (second
+  difference of the smoothed inverse depth, which is affine in the pixel coordinates on any plane,
+  above ``jump`` times the inverse depth), get a zero normal and ``valid = False``.
+- :func:`normal_curvature`: a curvature cue from the angles between a pixel's normal and the
+  normals ``offset`` pixels away in x and y (see there); it grows linearly with the offset on a
+  curved surface while staying near the noise level on a plane.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(H, W, 3) float32 camera-frame points of ``depth`` (metres, 0 = invalid -> the origin)."""
+    depth = np.asarray(depth, dtype=np.float32)
+    h, w = depth.shape
+    K = np.asarray(K, dtype=np.float64)
+    u = (np.arange(w, dtype=np.float64) - K[0, 2]) / K[0, 0]
+    v = (np.arange(h, dtype=np.float64) - K[1, 2]) / K[1, 1]
+    x = depth * u[None, :].astype(np.float32)
+    y = depth * v[:, None].astype(np.float32)
+    return np.stack([x, y, depth], axis=-1)
+
+
+def _box(a: np.ndarray, window: int) -> np.ndarray:
+    return cv2.boxFilter(a, -1, (window, window), normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+
+def smooth_points(points: np.ndarray, valid: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Box-average of the valid points over ``window`` x ``window``; returns (points, valid count)."""
+    wgt = valid.astype(np.float64)
+    cnt = _box(wgt, window)
+    acc = _box(points.astype(np.float64) * wgt[..., None], window)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = acc / cnt[..., None]
+    mean[cnt <= 0] = 0
+    return mean, cnt
+
+
+def _shift(a: np.ndarray, dy: int, dx: int, fill=0) -> np.ndarray:
+    """``out[y, x] = a[y + dy, x + dx]`` (``fill`` outside the image)."""
+    out = np.full_like(a, fill)
+    h, w = a.shape[:2]
+    ys, yd = (slice(dy, h), slice(0, h - dy)) if dy >= 0 else (slice(0, h + dy), slice(-dy, h))
+    xs, xd = (slice(dx, w), slice(0, w - dx)) if dx >= 0 else (slice(0, w + dx), slice(-dx, w))
+    out[yd, xd] = a[ys, xs]
+    return out
+
+
+def normals_from_depth(depth: np.ndarray, K: np.ndarray, window: int = 7, step: int = 3,
+                       jump: float = 0.05, return_support: bool = False):
+    """Smoothed camera-frame unit normals of ``depth``: ((H, W, 3) float32, (H, W) bool valid).
+
+    ``window``: box filter size (pixels) for the point map; ``step``: half-span of the central
+    differences; ``jump``: relative second difference of inverse depth across the stencil treated
+    as an occlusion boundary (no normal there). With ``return_support``, also the (H, W) bool
+    mask of pixels whose stencil had enough depth, i.e. those that lost their normal only to the
+    jump test (a depth edge or a strongly curved surface) when ``valid`` is False.
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    valid = np.isfinite(depth) & (depth > 0)
+    depth = np.where(valid, depth, 0).astype(np.float32)
+    pts = backproject(depth, K)
+    mean, cnt = smooth_points(pts, valid, window)
+    ok = cnt > 0.5 * window * window  # the smoothed point exists (its own depth may be missing)
+    z = mean[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(z > 0, 1.0 / z, 0.0)
+    parts = {}
+    for name, (dy, dx) in {"r": (0, step), "l": (0, -step), "d": (step, 0), "u": (-step, 0)}.items():
+        parts[name] = (_shift(mean, dy, dx), _shift(ok, dy, dx, False), _shift(inv, dy, dx))
+    gx = parts["r"][0] - parts["l"][0]
+    gy = parts["d"][0] - parts["u"][0]
+    n = np.cross(gx, gy)
+    ok = valid & ok & parts["r"][1] & parts["l"][1] & parts["d"][1] & parts["u"][1]
+    support = ok.copy()
+    # Inverse depth is affine in the pixel coordinates on a plane, so its second difference
+    # across the stencil is ~0 there (even at grazing angles) and large across a depth jump.
+    ok &= np.abs(parts["r"][2] + parts["l"][2] - 2 * inv) < jump * inv
+    ok &= np.abs(parts["d"][2] + parts["u"][2] - 2 * inv) < jump * inv
+    norm = np.linalg.norm(n, axis=-1)
+    ok &= norm > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / norm[..., None]
+    # Towards the camera: n . p < 0.
+    flip = (n * mean).sum(-1) > 0
+    n[flip] *= -1
+    n[~ok] = 0
+    if return_support:
+        return n.astype(np.float32), ok, support
+    return n.astype(np.float32), ok
+
+
+def normal_curvature(normals: np.ndarray, valid: np.ndarray, offset: int = 8) -> np.ndarray:
+    """(H, W) float32 curvature cue (radians) from the normals ``offset`` pixels away.
+
+    Along x and along y, the angle to the *closer* of the two opposite neighbours (an invalid one
+    does not count); the cue is the larger of the two axes. On a curved surface both neighbours of
+    an axis bend away, so the cue grows with ``offset``; next to a crease or an occlusion
+    boundary one neighbour still lies on the pixel's own plane, so only a thin band at the crease
+    itself scores high. ``pi`` where the pixel is invalid, 0 where no neighbour is valid.
+    """
+    axes = []
+    for pair in (((0, offset), (0, -offset)), ((offset, 0), (-offset, 0))):
+        best = np.full(normals.shape[:2], -2.0, np.float32)
+        for dy, dx in pair:
+            nb = _shift(normals, dy, dx)
+            nv = _shift(valid, dy, dx, False)
+            best = np.where(nv, np.maximum(best, (normals * nb).sum(-1)), best)
+        axes.append(np.where(best < -1.5, 1.0, best))  # no valid neighbour on this axis: flat
+    dot = np.minimum(axes[0], axes[1])
+    ang = np.arccos(np.clip(dot, -1.0, 1.0)).astype(np.float32)
+    ang[~valid] = np.float32(np.pi)
+    return ang

@@ -1,0 +1,81 @@
+"""Oracle cues from ground-truth plane instance masks (the benchmark's upper bound).
+
+The synthetic generator writes ``gt/instances/frame-NNNNNN.png`` (uint16, plane id + 1 per pixel,
+0 = non-planar or nothing). Each plane id gets one :func:`core.cues.base.lattice_codes` code (the
+same in every frame, so these embeddings are also consistent across views), non-planar pixels one
+more code of their own; planar probability is 1 on planes and 0 elsewhere; normals come from the
+depth as for every provider. As the paper's "g.t. instance labels" row, only the 2-D cues are
+oracle: depth, fusion, the MLP and the grouping stay the same.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from ..errors import CaptureError
+from .base import PlaneCues, check_inputs, lattice_codes
+from .normals import normals_from_depth
+
+MaskSource = Callable[[int], np.ndarray]
+
+
+def read_instance_mask(path: Path) -> np.ndarray:
+    """(H, W) int64 plane ids (-1 = none) from a uint16 ``plane id + 1`` PNG."""
+    path = Path(path)
+    if not path.is_file():
+        raise CaptureError(f"missing ground-truth instance mask: {path}")
+    data = np.fromfile(str(path), dtype=np.uint8)
+    raw = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if raw is None or raw.ndim != 2:
+        raise CaptureError(f"{path}: not a single-channel instance mask")
+    return raw.astype(np.int64) - 1
+
+
+class OracleCues:
+    """``OracleCues(masks)``: ``masks[index]`` (a sequence) or ``masks(index)`` (a callable) gives
+    keyframe ``index``'s (H, W) plane ids (-1 = none), at any resolution (resized, nearest)."""
+
+    name = "oracle"
+    embedding_dim = 3
+
+    def __init__(self, masks: Sequence[np.ndarray] | MaskSource, max_planes: int = 4096,
+                 normal_window: int = 7, normal_step: int = 3):
+        self._masks = masks
+        self.normal_window = normal_window
+        self.normal_step = normal_step
+        self.codes = lattice_codes(max_planes + 1, self.embedding_dim)  # last one: non-planar
+
+    @classmethod
+    def from_scene(cls, root: str | Path, frame_names: Sequence[str], **kw) -> "OracleCues":
+        """Masks ``root/gt/instances/<name>.png`` of a synthetic scene folder, in keyframe order."""
+        folder = Path(root) / "gt" / "instances"
+        names = list(frame_names)
+        return cls(lambda i: read_instance_mask(folder / f"{names[i]}.png"), **kw)
+
+    def mask(self, index: int, shape: tuple[int, int]) -> np.ndarray:
+        m = self._masks(index) if callable(self._masks) else self._masks[index]
+        m = np.asarray(m)
+        if m.ndim != 2:
+            raise ValueError(f"instance mask {index} must be (H, W), got {m.shape}")
+        if m.shape != shape:
+            m = cv2.resize(m.astype(np.int32), shape[::-1], interpolation=cv2.INTER_NEAREST)
+        return m.astype(np.int64)
+
+    def __call__(self, color, depth, K, index: int | None = None) -> PlaneCues:
+        if index is None:
+            raise ValueError("the oracle provider needs the keyframe index (provider(..., index=i))")
+        color, depth, K = check_inputs(color, depth, K)
+        ids = self.mask(index, depth.shape)
+        if ids.max(initial=-1) >= len(self.codes) - 1:
+            raise ValueError(f"plane id {int(ids.max())} exceeds the oracle's max_planes={len(self.codes) - 1}")
+        normals, nvalid = normals_from_depth(depth, K, self.normal_window, self.normal_step)
+        planar = ids >= 0
+        emb = self.codes[np.where(planar, ids, len(self.codes) - 1)]
+        has_depth = depth > 0
+        return PlaneCues(planar_prob=(planar & has_depth).astype(np.float32), embedding=emb.astype(np.float32),
+                         normals=normals, valid=nvalid & has_depth,
+                         segments=np.where(planar & has_depth, ids, -1).astype(np.int32))

@@ -1,0 +1,397 @@
+"""The default, training-free plane cues: colour superpixels merged by plane fit (NOTES.md step 1).
+
+No pretrained network can be had here, so the per-pixel plane embedding comes from a 2-D plane
+instance segmentation built from the colour image together with the depth:
+
+1. **Superpixels**: SLIC (scikit-image) on a stack of CIE Lab colour, camera-frame normals
+   (:mod:`core.cues.normals`, weighted by ``normal_weight``) and log depth (``depth_weight``),
+   restricted to pixels with depth. So superpixel borders follow colour edges *and* creases and
+   occlusion boundaries even between surfaces of one colour.
+2. **Region statistics** (``np.bincount``): pixel count, first and second moments of the
+   back-projected points (a plane fit for any union of regions is a 3x3 eigen-problem on summed
+   moments), Lab mean and variance.
+3. **Boundary statistics** between adjacent regions (horizontal and vertical pixel pairs with
+   different labels, aggregated per region pair with ``np.unique``): the mean *oriented* Lab
+   difference across the border, sampled ``band`` pixels to either side of it on a slightly
+   blurred image (texture and noise average out along the border; a real colour edge does not),
+   and the fraction of pairs across a depth jump.
+4. **Merging** in rounds, each fully vectorised over the region adjacency graph's edges. An edge
+   may merge when the union still fits one plane -- both sides' RMS distance to the union's plane
+   below ``plane_tol + plane_tol_rel * z^2`` (z the mean depth; this is the depth-noise growth of
+   structured-light and ToF sensors), their own plane normals within ``normal_angle_deg`` (when
+   both have enough pixels), and no depth jump along most of the border -- *and* the colours agree:
+   the border's Lab difference (L weighted by ``lightness_weight``, so that shading counts less than
+   hue) under ``color_tol + color_texture * min(std_a, std_b)`` (a textured pair of regions
+   tolerates more, a plain wall next to anything does not). Each round merges the edges that are
+   the cheapest passing edge of *both* their regions (a matching, so every union tested is the one
+   made), then updates the statistics by summation. When no colour-compatible edge is left, a
+   second phase lets regions under ``min_area`` of the image join their cheapest coplanar
+   neighbour whatever the colour (the paper's training data drops planes under 1% of the image;
+   it also keeps the drawings on a poster inside the poster). Smooth shading passes the colour
+   test because the difference is measured *across* the border, not between region means.
+5. **Embedding**: segments sorted by size get :func:`core.cues.base.lattice_codes` (integer
+   lattice, pairwise distance >= 1 > t_e = 0.9); pixels without depth get zeros and are invalid.
+6. **Planar probability**: ``p_local * p_segment`` where ``p_local = exp(-(a / curvature_deg)^2 / 2)``
+   with ``a`` the largest angle between a pixel's normal and its neighbours ``curvature_offset``
+   pixels away (curvature; noise-level on a plane, growing with the offset on a curved surface), and
+   ``p_segment`` the same Gaussian of the segment's normal spread (the angle of the mean
+   ``n_pixel . n_plane`` over the segment, ``spread_deg``) -- a large curved patch that still passed
+   the plane-fit tolerance is caught by its spread. Invalid pixels get 0.
+
+Loops: the merge rounds (a few dozen at most) and four pixel-pair directions; no loop over pixels
+or regions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from skimage.segmentation import slic
+
+from .base import PlaneCues, check_inputs, lattice_codes
+from .normals import backproject, normal_curvature, normals_from_depth
+
+
+@dataclass
+class TrainingFreeParams:
+    # Normals (core.cues.normals).
+    normal_window: int = 7
+    normal_step: int = 3
+    # Superpixels.
+    n_segments: int = 300
+    compactness: float = 10.0
+    slic_iterations: int = 6
+    normal_weight: float = 20.0     # Lab units per unit normal difference
+    depth_weight: float = 40.0      # Lab units per unit of log depth
+    # Merging.
+    plane_tol: float = 0.012        # m: RMS distance to the union's plane at z = 0 ...
+    plane_tol_rel: float = 0.004    # ... plus this times z^2 (m^-1)
+    normal_angle_deg: float = 20.0  # plane normals of two regions must agree within this
+    min_fit_pixels: int = 40        # regions smaller than this skip the normal test
+    jump_rel: float = 0.04          # relative depth change across a pixel pair = depth jump
+    max_jump_fraction: float = 0.3  # edges with more depth-jump pairs than this never merge
+    color_tol: float = 7.0          # Lab Delta-E across the border ...
+    color_texture: float = 1.0      # ... plus this times the smaller of the two regions' Lab std
+    lightness_weight: float = 0.5   # weight of L in Delta-E (shading changes mostly L)
+    band: int = 2                   # border colour sampled this many pixels to either side
+    blur_sigma: float = 1.0         # Gaussian blur (pixels) before the border colour samples
+    min_area: float = 0.01          # phase two: regions under this fraction of the image
+    max_rounds: int = 60
+    # Planar probability (from coarser normals than the ones the segmentation and the MLP use).
+    planarity_window: int = 11
+    planarity_step: int = 4
+    curvature_offsets: tuple = (8, 16)
+    curvature_deg: float = 15.0
+    spread_deg: float = 15.0
+    no_normal_prob: float = 0.5     # p_local where there is depth but too little around for a normal
+    jump_prob: float = 0.05         # p_local where the normal failed the depth-jump test
+
+
+def _lab(color: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(np.ascontiguousarray(color, dtype=np.float32), cv2.COLOR_RGB2Lab)
+
+
+def _plane_fit(n: np.ndarray, s1: np.ndarray, s2: np.ndarray):
+    """Plane of each moment set: normals (R,3), offsets (R,) with n . x + d = 0, eigenvalues."""
+    nn = np.maximum(n, 1)[:, None]
+    mean = s1 / nn
+    cov = s2 / nn[..., None] - mean[:, :, None] * mean[:, None, :]
+    w, v = np.linalg.eigh(cov)
+    normal = v[:, :, 0]
+    return normal, -(normal * mean).sum(1), mean
+
+
+def _sq_dist_sum(normal, d, n, s1, s2):
+    """Sum of squared distances of a moment set (n, s1, s2) to the plane (normal, d)."""
+    quad = np.einsum("ei,eij,ej->e", normal, s2, normal)
+    return np.maximum(quad + 2 * d * (normal * s1).sum(1) + n * d * d, 0)
+
+
+class _Regions:
+    """Additive statistics of the current regions (moments of points and colour)."""
+
+    def __init__(self, labels: np.ndarray, pts: np.ndarray, lab: np.ndarray, count: int):
+        lbl = labels.ravel()
+        m = lbl >= 0
+        lbl = lbl[m]
+        p = pts.reshape(-1, 3)[m].astype(np.float64)
+        c = lab.reshape(-1, 3)[m].astype(np.float64)
+        bc = lambda w: np.bincount(lbl, weights=w, minlength=count)
+        self.n = bc(None).astype(np.float64)
+        self.s1 = np.stack([bc(p[:, i]) for i in range(3)], 1)
+        self.s2 = np.stack([np.stack([bc(p[:, i] * p[:, j]) for j in range(3)], 1) for i in range(3)], 1)
+        self.c1 = np.stack([bc(c[:, i]) for i in range(3)], 1)
+        self.c2 = np.stack([bc(c[:, i] ** 2) for i in range(3)], 1)
+
+    def merge(self, new_id: np.ndarray, count: int) -> None:
+        def red(a):
+            out = np.zeros((count,) + a.shape[1:])
+            np.add.at(out, new_id, a)
+            return out
+        self.n, self.s1, self.s2, self.c1, self.c2 = (red(a) for a in (self.n, self.s1, self.s2, self.c1, self.c2))
+
+    def color_std(self) -> np.ndarray:
+        nn = np.maximum(self.n, 1)[:, None]
+        var = np.maximum(self.c2 / nn - (self.c1 / nn) ** 2, 0)
+        return np.sqrt(var.sum(1))
+
+
+def _boundary_pairs(labels: np.ndarray, lab_blur: np.ndarray, depth: np.ndarray, band: int,
+                    jump_rel: float):
+    """Per region pair (a < b): keys, summed oriented Lab difference (c_a - c_b), pair count,
+    depth-jump count."""
+    h, w = labels.shape
+    keys, diffs, jumps = [], [], []
+    for axis in (0, 1):
+        if axis == 1:
+            la, lb = labels[:, :-1], labels[:, 1:]
+            za, zb = depth[:, :-1], depth[:, 1:]
+        else:
+            la, lb = labels[:-1], labels[1:]
+            za, zb = depth[:-1], depth[1:]
+        sel = (la != lb) & (la >= 0) & (lb >= 0)
+        ys, xs = np.nonzero(sel)
+        if ys.size == 0:
+            continue
+        # pixel a at (ys, xs), pixel b one step further along the axis
+        dy, dx = (1, 0) if axis == 0 else (0, 1)
+        ya, xa = ys, xs
+        yb, xb = ys + dy, xs + dx
+        a = labels[ya, xa]
+        b = labels[yb, xb]
+        # colour samples `band` pixels away from the border, if still in the same region
+        ya2 = np.clip(ya - band * dy, 0, h - 1)
+        xa2 = np.clip(xa - band * dx, 0, w - 1)
+        yb2 = np.clip(yb + band * dy, 0, h - 1)
+        xb2 = np.clip(xb + band * dx, 0, w - 1)
+        oka = labels[ya2, xa2] == a
+        okb = labels[yb2, xb2] == b
+        ya2, xa2 = np.where(oka, ya2, ya), np.where(oka, xa2, xa)
+        yb2, xb2 = np.where(okb, yb2, yb), np.where(okb, xb2, xb)
+        diff = lab_blur[ya2, xa2] - lab_blur[yb2, xb2]
+        swap = a > b
+        diff[swap] *= -1
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        keys.append(lo.astype(np.int64) << 32 | hi.astype(np.int64))
+        diffs.append(diff)
+        z1, z2 = za[sel], zb[sel]
+        jumps.append(np.abs(z1 - z2) > jump_rel * np.minimum(z1, z2))
+    if not keys:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    keys = np.concatenate(keys)
+    diffs = np.concatenate(diffs).astype(np.float64)
+    jumps = np.concatenate(jumps).astype(np.float64)
+    uk, inv = np.unique(keys, return_inverse=True)
+    dsum = np.stack([np.bincount(inv, weights=diffs[:, i], minlength=len(uk)) for i in range(3)], 1)
+    cnt = np.bincount(inv, minlength=len(uk)).astype(np.float64)
+    jcnt = np.bincount(inv, weights=jumps, minlength=len(uk))
+    return uk, dsum, cnt, jcnt
+
+
+def _aggregate_edges(a, b, dsum, cnt, jcnt):
+    """Drop self edges, orient a < b (negating the oriented colour sums), sum duplicates."""
+    keep = a != b
+    a, b, dsum, cnt, jcnt = a[keep], b[keep], dsum[keep], cnt[keep], jcnt[keep]
+    swap = a > b
+    dsum = np.where(swap[:, None], -dsum, dsum)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    keys = lo.astype(np.int64) << 32 | hi.astype(np.int64)
+    uk, inv = np.unique(keys, return_inverse=True)
+    n = len(uk)
+    ds = np.stack([np.bincount(inv, weights=dsum[:, i], minlength=n) for i in range(3)], 1)
+    return (uk >> 32).astype(np.int64), (uk & 0xFFFFFFFF).astype(np.int64), ds, \
+        np.bincount(inv, weights=cnt, minlength=n), np.bincount(inv, weights=jcnt, minlength=n)
+
+
+def _merge_targets(idx: np.ndarray, cost: np.ndarray, ea: np.ndarray, eb: np.ndarray,
+                   size: np.ndarray) -> np.ndarray:
+    """One round's merges over the candidate edges ``idx``: (R,) target region of every region.
+
+    Every region picks its cheapest candidate edge (ties: lower edge index). A region whose pick
+    leads to a neighbour at least twice its size is a *leaf* and joins that neighbour if the
+    neighbour is not itself a leaf (a star around a big region, every leaf tested against it).
+    Other regions merge in pairs when the edge is the pick of both (the cheapest candidate edge
+    overall always is, so a round with candidates always merges something).
+    """
+    count = len(size)
+    srt = idx[np.lexsort((idx, cost[idx]))]
+    regs = np.concatenate([ea[srt], eb[srt]])
+    other = np.concatenate([eb[srt], ea[srt]])
+    rank = np.concatenate([np.arange(len(srt))] * 2)
+    o = np.lexsort((rank, regs))
+    first = np.ones(len(o), bool)
+    first[1:] = regs[o][1:] != regs[o][:-1]
+    partner = np.full(count, -1, np.int64)
+    pick = np.full(count, -1, np.int64)
+    partner[regs[o][first]] = other[o][first]
+    pick[regs[o][first]] = rank[o][first]
+    has = partner >= 0
+    leaf = has & (size[np.maximum(partner, 0)] >= 2 * size)
+    target = np.arange(count)
+    mutual = has & ~leaf & (pick[np.maximum(partner, 0)] == pick)
+    mutual &= ~leaf[np.maximum(partner, 0)]
+    # pairs: the higher id joins the lower one
+    pair_lo = mutual & (partner > np.arange(count))
+    in_pair = mutual
+    join = leaf & ~leaf[np.maximum(partner, 0)] & ~in_pair[np.maximum(partner, 0)]
+    target[join] = partner[join]
+    hi = np.nonzero(mutual & ~pair_lo)[0]
+    target[hi] = partner[hi]
+    return target
+
+
+def superpixels(color: np.ndarray, depth: np.ndarray, normals: np.ndarray,
+                params: TrainingFreeParams) -> np.ndarray:
+    """SLIC labels (H, W) int32 over pixels with depth (0..S-1; -1 without depth)."""
+    valid = depth > 0
+    if not valid.any():
+        return np.full(depth.shape, -1, np.int32)
+    lab = _lab(color)
+    logz = np.log(np.where(valid, depth, np.median(depth[valid])))
+    feats = np.concatenate([lab, normals * params.normal_weight,
+                            (logz * params.depth_weight)[..., None]], axis=-1).astype(np.float64)
+    # skimage rescales the whole stack to [0, 1]; scale the compactness (given in Lab units) alike.
+    # No ``mask=``: skimage then seeds with k-means (slow); pixels without depth are cut out below.
+    span = float(feats.max() - feats.min()) or 1.0
+    lbl = slic(feats, n_segments=params.n_segments, compactness=params.compactness / span,
+               max_num_iter=params.slic_iterations, channel_axis=-1, convert2lab=False,
+               enforce_connectivity=True, start_label=0)
+    lbl = np.where(valid, lbl, -1)
+    return lbl.astype(np.int32)
+
+
+def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
+                   params: TrainingFreeParams | None = None, normals=None, normal_valid=None,
+                   initial: np.ndarray | None = None) -> np.ndarray:
+    """2-D plane instance segmentation: (H, W) int32 labels 0..S-1 by decreasing size, -1 = no depth.
+
+    ``initial`` replaces the SLIC superpixels (labels >= 0, -1 = ignore), e.g. for tests.
+    """
+    p = params or TrainingFreeParams()
+    color, depth, K = check_inputs(color, depth, K)
+    if normals is None:
+        normals, normal_valid = normals_from_depth(depth, K, p.normal_window, p.normal_step)
+    labels = superpixels(color, depth, normals, p) if initial is None else \
+        np.where(depth > 0, initial, -1).astype(np.int32)
+    if labels.max() < 0:
+        return labels
+    # compact ids
+    uniq, inv = np.unique(labels, return_inverse=True)
+    inv = inv.reshape(labels.shape)
+    if uniq[0] < 0:
+        inv = inv - 1
+    labels = inv.astype(np.int64)
+    count = int(labels.max()) + 1
+    pts = backproject(depth, K)
+    lab = _lab(color)
+    lab_w = lab * np.array([p.lightness_weight, 1.0, 1.0], np.float32)
+    lab_blur = cv2.GaussianBlur(lab_w, (0, 0), p.blur_sigma) if p.blur_sigma > 0 else lab_w
+    regions = _Regions(labels, pts, lab_w, count)
+    keys, dsum, cnt, jcnt = _boundary_pairs(labels, lab_blur, depth, p.band, p.jump_rel)
+    ea, eb = (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64)
+    total = float((labels >= 0).sum())
+    cos_n = np.cos(np.deg2rad(p.normal_angle_deg))
+    mapping = np.arange(count)  # original superpixel -> current region
+    for _ in range(p.max_rounds):
+        if len(ea) == 0:
+            break
+        n_a, n_b = regions.n[ea], regions.n[eb]
+        un = n_a + n_b
+        us1 = regions.s1[ea] + regions.s1[eb]
+        us2 = regions.s2[ea] + regions.s2[eb]
+        normal_u, d_u, mean_u = _plane_fit(un, us1, us2)
+        rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, regions.s1[ea], regions.s2[ea]) / np.maximum(n_a, 1))
+        rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, regions.s1[eb], regions.s2[eb]) / np.maximum(n_b, 1))
+        z = mean_u[:, 2]
+        tol = p.plane_tol + p.plane_tol_rel * z * z
+        geom = (rms_a < tol) & (rms_b < tol) & (jcnt <= p.max_jump_fraction * cnt)
+        normal_r, _, _ = _plane_fit(regions.n, regions.s1, regions.s2)
+        dot = np.abs((normal_r[ea] * normal_r[eb]).sum(1))
+        big = (n_a >= p.min_fit_pixels) & (n_b >= p.min_fit_pixels)
+        geom &= ~big | (dot > cos_n)
+        std = regions.color_std()
+        cdiff = np.linalg.norm(dsum, axis=1) / np.maximum(cnt, 1)
+        ctol = p.color_tol + p.color_texture * np.minimum(std[ea], std[eb])
+        cost = cdiff / ctol + np.maximum(rms_a, rms_b) / tol
+        cand = geom & (cdiff < ctol)
+        if not cand.any():  # phase two: small regions join their cheapest coplanar neighbour
+            cand = geom & (np.minimum(n_a, n_b) < p.min_area * total)
+            if not cand.any():
+                break
+        target = _merge_targets(np.nonzero(cand)[0], cost, ea, eb, regions.n)
+        if np.all(target == np.arange(count)):
+            break
+        uniq, new_id = np.unique(target, return_inverse=True)
+        count = len(uniq)
+        regions.merge(new_id, count)
+        mapping = new_id[mapping]
+        ea, eb, dsum, cnt, jcnt = _aggregate_edges(new_id[ea], new_id[eb], dsum, cnt, jcnt)
+    # relabel by decreasing size
+    order = np.argsort(-regions.n, kind="stable")
+    rank = np.empty(count, np.int64)
+    rank[order] = np.arange(count)
+    out = np.where(labels >= 0, rank[mapping[np.maximum(labels, 0)]], -1)
+    return out.astype(np.int32)
+
+
+class TrainingFreeCues:
+    """Default provider: ``TrainingFreeCues(params)(color, depth, K) -> PlaneCues``."""
+
+    name = "default"
+    embedding_dim = 3
+
+    def __init__(self, params: TrainingFreeParams | None = None):
+        self.params = params or TrainingFreeParams()
+
+    def __call__(self, color, depth, K, index: int | None = None) -> PlaneCues:
+        p = self.params
+        color, depth, K = check_inputs(color, depth, K)
+        normals, nvalid = normals_from_depth(depth, K, p.normal_window, p.normal_step)
+        seg = segment_planes(color, depth, K, p, normals, nvalid)
+        n_seg = int(seg.max()) + 1
+        codes = lattice_codes(n_seg, self.embedding_dim)
+        emb = np.zeros(seg.shape + (self.embedding_dim,), np.float32)
+        has = seg >= 0
+        emb[has] = codes[seg[has]]
+        prob = planar_probability(depth, K, normals, nvalid, seg, p)
+        return PlaneCues(planar_prob=prob, embedding=emb, normals=normals,
+                         valid=nvalid & has, segments=seg)
+
+
+def planar_probability(depth, K, normals, nvalid, seg, params: TrainingFreeParams) -> np.ndarray:
+    """(H, W) float32 planar probability from local curvature and the segments' normal spread."""
+    p = params
+    coarse, cvalid, support = normals_from_depth(depth, K, p.planarity_window, p.planarity_step,
+                                                 return_support=True)
+    ang = np.max([normal_curvature(coarse, cvalid, o) for o in p.curvature_offsets], axis=0)
+    p_local = np.exp(-0.5 * (np.rad2deg(ang) / p.curvature_deg) ** 2)
+    has = depth > 0
+    # image border, holes: no local evidence either way
+    p_local[~cvalid & has & ~support] = p.no_normal_prob
+    # a depth edge or a surface curved enough to fail the inverse-depth linearity test
+    p_local[~cvalid & has & support] = p.jump_prob
+    normals, nvalid = coarse, cvalid
+    n_seg = int(seg.max()) + 1
+    p_seg = np.ones(seg.shape, np.float64)
+    if n_seg > 0:
+        m = (seg >= 0) & nvalid
+        s = seg[m]
+        nrm = normals[m].astype(np.float64)
+        cnt = np.bincount(s, minlength=n_seg).astype(np.float64)
+        pts = backproject(depth, K)[m].astype(np.float64)
+        bc = lambda w: np.bincount(s, weights=w, minlength=n_seg)
+        s1 = np.stack([bc(pts[:, i]) for i in range(3)], 1)
+        s2 = np.stack([np.stack([bc(pts[:, i] * pts[:, j]) for j in range(3)], 1) for i in range(3)], 1)
+        plane_n, _, _ = _plane_fit(cnt, s1, s2)
+        dots = np.abs((nrm * plane_n[s]).sum(1))
+        mean_dot = bc(dots) / np.maximum(cnt, 1)
+        spread = np.rad2deg(np.arccos(np.clip(mean_dot, -1, 1)))
+        ps = np.exp(-0.5 * (spread / p.spread_deg) ** 2)
+        ps[cnt < 3] = 1.0
+        has = seg >= 0
+        p_seg[has] = ps[seg[has]]
+    prob = p_local * p_seg
+    prob[~(depth > 0)] = 0
+    return prob.astype(np.float32)

@@ -1,0 +1,306 @@
+"""2-D plane cue providers: normals, training-free segmentation, planar probability, oracle, learned."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from core.cues import make_provider
+from core.cues.base import CueProvider, lattice_codes, resize_inputs
+from core.cues.learned import LearnedCues, PlaneCueNet, WeightsError, load_weights, save_weights
+from core.cues.normals import backproject, normals_from_depth
+from core.cues.oracle import OracleCues
+from core.cues.training_free import TrainingFreeCues
+
+W, H = 256, 192
+K = np.array([[220.0, 0, 127.5], [0, 220.0, 95.5], [0, 0, 1]])
+
+
+def _rays() -> np.ndarray:
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones((H, W))], -1)
+
+
+def plane_depth(normal, offset) -> np.ndarray:
+    """Z-depth of the plane n . x + d = 0 (camera frame)."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    t = -offset / (_rays() @ n)
+    return np.where(t > 0, t, 0).astype(np.float32)
+
+
+def sphere_depth(centre=(0, 0, 1.5), radius=0.5) -> np.ndarray:
+    r = _rays()
+    r = r / np.linalg.norm(r, axis=-1, keepdims=True)
+    c = np.asarray(centre, float)
+    b = r @ c
+    disc = b * b - (c @ c - radius ** 2)
+    t = b - np.sqrt(np.maximum(disc, 0))
+    return np.where(disc > 0, t * r[..., 2], 0).astype(np.float32)
+
+
+def kinect_noise(depth: np.ndarray, seed: int = 0) -> np.ndarray:
+    sigma = 0.0012 + 0.0019 * (depth - 0.4) ** 2
+    noisy = depth + np.random.default_rng(seed).normal(0, 1, depth.shape) * sigma
+    return np.where(depth > 0, noisy, 0).astype(np.float32)
+
+
+WALL_N, WALL_D = (0.2, 0.1, -1.0), 2.0
+
+
+def wall_image(poster: bool, shading: bool, seed: int = 0) -> np.ndarray:
+    col = np.ones((H, W, 3), np.float32) * np.array([0.8, 0.78, 0.7], np.float32)
+    if shading:  # a smooth light fall-off from bright to less than half as bright
+        col = col * np.linspace(1.0, 0.45, W, dtype=np.float32)[None, :, None]
+    if poster:
+        col[60:130, 90:170] = [0.2, 0.3, 0.7]
+    col = col + np.random.default_rng(seed).normal(0, 0.01, col.shape).astype(np.float32)
+    return np.clip(col, 0, 1)
+
+
+# -- normals ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_normals_of_a_plane_within_two_degrees(noisy):
+    depth = plane_depth(WALL_N, WALL_D)
+    if noisy:
+        depth = kinect_noise(depth)
+    n, valid = normals_from_depth(depth, K)
+    gt = np.asarray(WALL_N) / np.linalg.norm(WALL_N)  # n . p = -d < 0: faces the camera
+    pts = backproject(depth, K)
+    assert (pts[valid] @ gt < 0).all()
+    inner = np.zeros_like(valid)
+    inner[8:-8, 8:-8] = True
+    assert valid[inner].mean() > 0.99
+    err = np.rad2deg(np.arccos(np.clip(n[valid & inner] @ gt, -1, 1)))
+    if noisy:  # white Kinect-model noise (6-10 mm here) on every pixel: smoothed, not exact
+        assert np.median(err) < 2.0 and np.percentile(err, 99) < 5.0
+    else:
+        assert err.max() < 2.0
+    assert np.allclose(np.linalg.norm(n[valid], axis=1), 1, atol=1e-5)
+    assert (n[~valid] == 0).all()
+
+
+def test_normals_invalid_depth_gives_no_normal():
+    depth = plane_depth(WALL_N, WALL_D)
+    depth[50:60, 50:60] = 0
+    n, valid = normals_from_depth(depth, K)
+    assert not valid[50:60, 50:60].any()
+    assert np.isfinite(n).all()
+
+
+# -- training-free provider ---------------------------------------------------------------
+
+
+def test_training_free_splits_a_poster_from_its_wall():
+    depth = plane_depth(WALL_N, WALL_D)
+    cues = TrainingFreeCues()(wall_image(poster=True, shading=False), depth, K)
+    seg = cues.segments
+    assert seg.shape == (H, W) and cues.embedding.shape == (H, W, 3)
+    poster = np.zeros((H, W), bool)
+    poster[60:130, 90:170] = True
+    ids_p, cnt_p = np.unique(seg[poster], return_counts=True)
+    ids_w, cnt_w = np.unique(seg[~poster], return_counts=True)
+    main_p, main_w = ids_p[cnt_p.argmax()], ids_w[cnt_w.argmax()]
+    assert main_p != main_w
+    assert cnt_p.max() / poster.sum() > 0.97 and cnt_w.max() / (~poster).sum() > 0.97
+    assert len(np.unique(seg)) == 2
+    e_p = cues.embedding[seg == main_p]
+    e_w = cues.embedding[seg == main_w]
+    assert np.ptp(e_p, axis=0).max() == 0 and np.ptp(e_w, axis=0).max() == 0  # one code per segment
+    assert np.linalg.norm(e_p[0] - e_w[0]) >= 0.9
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_training_free_keeps_a_shaded_wall_one_segment(noisy):
+    depth = plane_depth(WALL_N, WALL_D)
+    if noisy:
+        depth = kinect_noise(depth, seed=1)
+    cues = TrainingFreeCues()(wall_image(poster=False, shading=True), depth, K)
+    ids, cnt = np.unique(cues.segments[cues.segments >= 0], return_counts=True)
+    assert cnt.max() / cnt.sum() > 0.99
+    assert cues.valid.mean() > 0.9
+
+
+def test_training_free_splits_perpendicular_walls_of_one_colour():
+    # a corner: left half one wall, right half another, same colour everywhere
+    d1 = plane_depth((1.0, 0, -0.6), 1.2)
+    d2 = plane_depth((-1.0, 0, -0.6), 1.2)
+    depth = np.where((d1 > 0) & ((d1 < d2) | (d2 == 0)), d1, d2).astype(np.float32)
+    color = np.full((H, W, 3), 0.7, np.float32)
+    seg = TrainingFreeCues()(color, depth, K).segments
+    left, right = seg[:, :100], seg[:, 156:]
+    lv, lc = np.unique(left, return_counts=True)
+    rv, rc = np.unique(right, return_counts=True)
+    assert lv[lc.argmax()] != rv[rc.argmax()]
+    assert lc.max() / left.size > 0.95 and rc.max() / right.size > 0.95
+
+
+def test_planar_probability_high_on_a_plane_low_on_a_sphere():
+    # The curvature cue is the normal's turn over 8-16 pixels: offset * z / (f * R) radians on a
+    # sphere of radius R at depth z. A 25 cm ball at 2 m turns ~33 degrees over 16 pixels; far
+    # gentler curvature (R of metres at 1-2 m) is indistinguishable from a noisy plane here.
+    provider = TrainingFreeCues()
+    grey = np.full((H, W, 3), 0.5, np.float32)
+    plane = kinect_noise(plane_depth(WALL_N, WALL_D))
+    p_plane = provider(grey, plane, K).planar_prob
+    ball = sphere_depth((0.1, 0, 2.0), 0.25)
+    p_ball = provider(grey, kinect_noise(ball), K).planar_prob
+    assert p_plane.dtype == np.float32 and 0 <= p_plane.min() and p_plane.max() <= 1
+    assert np.median(p_plane) > 0.9 and np.percentile(p_plane, 10) > 0.6
+    on = ball > 0
+    assert on.sum() > 1500
+    assert np.median(p_ball[on]) < 0.2
+    assert (p_ball[~on] == 0).all()
+
+
+def test_training_free_handles_missing_depth():
+    depth = plane_depth(WALL_N, WALL_D)
+    depth[:, :40] = 0
+    cues = TrainingFreeCues()(wall_image(True, False), depth, K)
+    assert (cues.segments[:, :40] == -1).all()
+    assert not cues.valid[:, :40].any() and (cues.planar_prob[:, :40] == 0).all()
+    empty = TrainingFreeCues()(wall_image(False, False), np.zeros((H, W), np.float32), K)
+    assert not empty.valid.any() and (empty.segments == -1).all()
+
+
+def test_lattice_codes_are_separated():
+    codes = lattice_codes(300)
+    d = np.linalg.norm(codes[:, None] - codes[None], axis=-1)
+    assert d[~np.eye(300, dtype=bool)].min() >= 1.0 - 1e-6
+    assert np.array_equal(lattice_codes(300), codes)
+
+
+def test_resize_inputs_scales_intrinsics():
+    color = np.random.default_rng(0).random((480, 640, 3)).astype(np.float32)
+    depth = np.full((480, 640), 2.0, np.float32)
+    K640 = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    c, d, k = resize_inputs(color, depth, K640, (256, 192))
+    assert c.shape == (192, 256, 3) and d.shape == (192, 256)
+    assert np.isclose(k[0, 0], 200.0) and np.isclose(k[0, 2], 127.5) and np.isclose(k[1, 2], 95.5)
+
+
+# -- oracle -------------------------------------------------------------------------------
+
+
+def test_oracle_embeddings_match_instance_ids():
+    ids = np.full((H, W), -1, np.int64)
+    ids[:, :100] = 3
+    ids[:, 100:200] = 7
+    ids[50:80, 20:60] = 11
+    depth = plane_depth(WALL_N, WALL_D)
+    oracle = OracleCues([ids])
+    assert isinstance(oracle, CueProvider)
+    cues = oracle(np.zeros((H, W, 3), np.float32), depth, K, index=0)
+    labels = [-1, 3, 7, 11]
+    reps = []
+    for lab in labels:
+        e = cues.embedding[ids == lab]
+        assert np.ptp(e, axis=0).max() == 0
+        reps.append(e[0])
+    reps = np.array(reps)
+    d = np.linalg.norm(reps[:, None] - reps[None], axis=-1)
+    assert d[~np.eye(4, dtype=bool)].min() >= 0.9
+    assert np.array_equal(cues.planar_prob, (ids >= 0).astype(np.float32))
+    assert np.array_equal(cues.segments, np.where(ids >= 0, ids, -1))
+    # the same plane id gets the same code in another frame (consistent across views)
+    other = oracle.__class__([ids[::-1]])(np.zeros((H, W, 3)), depth, K, index=0)
+    assert np.array_equal(other.embedding[-1, 0], cues.embedding[0, 0])
+    with pytest.raises(ValueError, match="index"):
+        oracle(np.zeros((H, W, 3)), depth, K)
+
+
+def test_oracle_reads_scene_masks(tmp_path):
+    import cv2
+
+    folder = tmp_path / "gt" / "instances"
+    folder.mkdir(parents=True)
+    mask = np.zeros((96, 128), np.uint16)
+    mask[:, 64:] = 5  # plane id 4
+    cv2.imwrite(str(folder / "frame-000000.png"), mask)
+    oracle = OracleCues.from_scene(tmp_path, ["frame-000000"])
+    cues = oracle(np.zeros((H, W, 3)), plane_depth(WALL_N, WALL_D), K, index=0)  # mask resized
+    assert (cues.segments[:, 130:] == 4).all() and (cues.segments[:, :126] == -1).all()
+    from core.errors import CaptureError
+
+    with pytest.raises(CaptureError, match="missing ground-truth instance mask"):
+        OracleCues.from_scene(tmp_path, ["frame-000001"])(np.zeros((H, W, 3)), plane_depth(WALL_N, WALL_D), K, index=0)
+
+
+# -- learned ------------------------------------------------------------------------------
+
+
+def test_learned_provider_with_a_random_model(tmp_path):
+    torch.manual_seed(0)
+    model = PlaneCueNet(width=8)
+    path = save_weights(model, tmp_path / "cues.pt")
+    provider = make_provider("learned", weights=path)
+    assert isinstance(provider, LearnedCues) and isinstance(provider, CueProvider)
+    h, w = 94, 126  # not multiples of 4: padded inside
+    depth = np.full((h, w), 2.0, np.float32)
+    depth[:, :5] = 0
+    kk = np.array([[110.0, 0, 62.5], [0, 110.0, 46.5], [0, 0, 1]])
+    cues = provider(np.random.default_rng(0).random((h, w, 3)), depth, kk)
+    assert cues.planar_prob.shape == (h, w) and cues.embedding.shape == (h, w, 3)
+    assert cues.normals.shape == (h, w, 3) and cues.valid.shape == (h, w)
+    assert (cues.planar_prob[:, :5] == 0).all() and 0 <= cues.planar_prob.min() <= cues.planar_prob.max() <= 1
+    # the loaded network is the saved one
+    loaded = load_weights(path)
+    for k, v in model.state_dict().items():
+        assert torch.equal(loaded.state_dict()[k], v)
+
+
+def test_learned_loader_refuses_bad_files(tmp_path):
+    with pytest.raises(WeightsError, match="not found"):
+        load_weights(tmp_path / "nope.pt")
+    with pytest.raises(WeightsError, match="needs --weights"):
+        make_provider("learned")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"this is not a torch file")
+    with pytest.raises(WeightsError, match="safe"):
+        load_weights(junk)
+    unsafe = tmp_path / "unsafe.pt"
+    with open(unsafe, "wb") as f:  # a pickle that would run code: weights_only refuses it
+        pickle.dump(_Evil(), f, protocol=2)
+    with pytest.raises(WeightsError, match="safe"):
+        load_weights(unsafe)
+    model = PlaneCueNet(width=8)
+    state = {k: v for k, v in model.state_dict().items()}
+    torch.save({"state_dict": state}, tmp_path / "keys.pt")
+    with pytest.raises(WeightsError, match="missing keys: format, version, config"):
+        load_weights(tmp_path / "keys.pt")
+    base = {"format": "airplanes-plane-cues", "version": 1, "config": dict(model.config)}
+    torch.save({**base, "format": "other", "state_dict": state}, tmp_path / "fmt.pt")
+    with pytest.raises(WeightsError, match="format"):
+        load_weights(tmp_path / "fmt.pt")
+    torch.save({**base, "state_dict": {k: v for k, v in state.items() if not k.startswith("head")}},
+               tmp_path / "missing.pt")
+    with pytest.raises(WeightsError, match="missing head"):
+        load_weights(tmp_path / "missing.pt")
+    torch.save({**base, "state_dict": {**state, "extra.weight": torch.zeros(1)}}, tmp_path / "extra.pt")
+    with pytest.raises(WeightsError, match="unexpected extra.weight"):
+        load_weights(tmp_path / "extra.pt")
+    bad = dict(state)
+    bad["head.weight"] = torch.zeros(5, 8, 1, 1)
+    torch.save({**base, "state_dict": bad}, tmp_path / "shape.pt")
+    with pytest.raises(WeightsError, match=r"'head.weight' has shape \(5, 8, 1, 1\)"):
+        load_weights(tmp_path / "shape.pt")
+    torch.save({**base, "config": {"width": 16}, "state_dict": state}, tmp_path / "cfg.pt")
+    with pytest.raises(WeightsError, match="has shape"):
+        load_weights(tmp_path / "cfg.pt")
+
+
+class _Evil:
+    def __reduce__(self):
+        return (print, ("this must never run",))
+
+
+def test_make_provider_names():
+    assert isinstance(make_provider("default"), TrainingFreeCues)
+    with pytest.raises(ValueError, match="unknown cue provider"):
+        make_provider("magic")
+    with pytest.raises(ValueError, match="instance masks"):
+        make_provider("oracle")

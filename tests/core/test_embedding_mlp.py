@@ -1,0 +1,149 @@
+"""The per-scene embedding MLP: encoding, loss, schedules, determinism, separation of two planes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from core.embedding_mlp import (EmbeddingMLP, EmbeddingTrainer, HarmonicEncoding, KeyframeSamples,
+                                MLPParams, fit_offline, fit_online, online_iterations, pair_masks,
+                                push_pull_loss, push_pull_loss_reference)
+
+
+def test_harmonic_encoding_is_144_dims():
+    enc = HarmonicEncoding()
+    x = torch.tensor([[0.3, -1.2, 2.0]])
+    z = enc(x)
+    assert z.shape == (1, 144) and enc.out_dim == 144
+    freqs = 0.1 * 2.0 ** torch.arange(24)
+    assert torch.allclose(z[0, :72], (x[0, :, None] * freqs).flatten().sin())
+    assert torch.allclose(z[0, 72:], (x[0, :, None] * freqs).flatten().cos())
+    model = EmbeddingMLP()
+    layers = [m for m in model.net if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in layers] == [(144, 128), (128, 128), (128, 3)]
+    assert model(torch.zeros(5, 3)).shape == (5, 3)
+
+
+def test_pair_masks():
+    x = torch.tensor([[[0.0, 0, 0], [0.5, 0, 0], [2.0, 0, 0], [0.0, 0, 0]]])
+    n = torch.tensor([[[0.0, 0, 1], [0.0, 0, 1], [0.0, 0, 1], [1.0, 0, 0]]])
+    pull, push = pair_masks(x, n, 0.9, 0.8)
+    assert pull.dtype == torch.float32
+    expect_pull = torch.zeros(4, 4)
+    expect_pull[0, 1] = expect_pull[1, 0] = 1  # close codes and normals; 3 has another normal
+    assert torch.equal(pull[0], expect_pull)
+    assert torch.equal(push[0] + pull[0] + torch.eye(4), torch.ones(4, 4))
+
+
+def test_fast_loss_matches_autograd_reference():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randint(0, 3, (3, 50, 3), generator=g).float()
+    n = torch.nn.functional.normalize(torch.randn(3, 50, 3, generator=g) + torch.tensor([0, 0, 2.0]), dim=-1)
+    pull, push = pair_masks(x, n)
+    e = torch.randn(3, 50, 3, generator=g, requires_grad=True)
+    fast = push_pull_loss(e, pull, push, 1.0)
+    (g1,) = torch.autograd.grad(fast, e)
+    ref = push_pull_loss_reference(e, pull, push, 1.0)
+    (g2,) = torch.autograd.grad(ref, e)
+    assert torch.allclose(fast, ref, atol=1e-5)
+    assert torch.allclose(g1, g2, atol=1e-6)
+    # coincident embeddings: finite loss and gradient
+    e0 = torch.zeros(1, 4, 3, requires_grad=True)
+    p0, q0 = pair_masks(torch.zeros(1, 4, 3), torch.tensor([[[0, 0, 1.0]] * 4]))
+    loss = push_pull_loss(e0, p0, q0)
+    loss.backward()
+    assert torch.isfinite(e0.grad).all() and float(loss.detach()) == 0.0
+
+
+def two_plane_frames(n_frames=8, pixels=3000, seed=0, codes=((0, 0, 0), (1, 0, 0))):
+    """Keyframes each seeing a floor (z=0) and a wall (x=0), with cue codes and camera normals."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for _ in range(n_frames):
+        k = pixels // 2
+        floor = np.stack([rng.uniform(0.2, 2.5, k), rng.uniform(-1, 1, k), np.zeros(k)], 1)
+        wall = np.stack([np.zeros(k), rng.uniform(-1, 1, k), rng.uniform(0.2, 2.0, k)], 1)
+        pts = np.concatenate([floor, wall]).astype(np.float32)
+        emb = np.concatenate([np.tile(codes[0], (k, 1)), np.tile(codes[1], (k, 1))]).astype(np.float32)
+        nrm = np.concatenate([np.tile([0, -1.0, 0], (k, 1)), np.tile([0, 0, -1.0], (k, 1))]).astype(np.float32)
+        frames.append(KeyframeSamples(pts, emb, nrm))
+    return frames
+
+
+def fresh_points(seed=1, k=300):
+    rng = np.random.default_rng(seed)
+    floor = np.stack([rng.uniform(0.3, 2.4, k), rng.uniform(-0.9, 0.9, k), np.zeros(k)], 1)
+    wall = np.stack([np.zeros(k), rng.uniform(-0.9, 0.9, k), rng.uniform(0.3, 1.9, k)], 1)
+    return floor.astype(np.float32), wall.astype(np.float32)
+
+
+def test_mlp_separates_two_planes_and_is_deterministic():
+    params = MLPParams(offline_iterations=30, offline_frames=4, pixels_per_frame=200, seed=3, num_threads=1)
+    frames = two_plane_frames()
+    trainer = fit_offline(frames, params)
+    floor, wall = fresh_points()  # not the training pixels
+    ef, ew = trainer.embed(floor), trainer.embed(wall)
+    assert ef.shape == (300, 3) and ef.dtype == np.float32
+    within = np.concatenate([np.linalg.norm(ef - np.median(ef, 0), axis=1),
+                             np.linalg.norm(ew - np.median(ew, 0), axis=1)])
+    between = np.linalg.norm(ef[:, None] - ew[None], axis=-1)
+    assert np.percentile(within, 95) < 0.5
+    assert between.min() > 0.5
+    again = fit_offline(two_plane_frames(), params)
+    assert np.array_equal(again.embed(floor), ef)
+    other = fit_offline(two_plane_frames(), MLPParams(offline_iterations=2, offline_frames=4, seed=4))
+    assert not np.array_equal(other.embed(floor), ef)
+
+
+def test_mlp_separates_coplanar_regions_by_their_cues():
+    # one plane (z = 0) whose halves carry different cue codes: only the cues can split it
+    rng = np.random.default_rng(0)
+    frames = []
+    for _ in range(6):
+        pts = np.stack([rng.uniform(-1, 1, 2000), rng.uniform(-1, 1, 2000), np.zeros(2000)], 1).astype(np.float32)
+        emb = np.where(pts[:, :1] < 0, 0.0, 1.0) * np.array([[1.0, 0, 0]], np.float32)
+        nrm = np.tile([0, 0, -1.0], (2000, 1)).astype(np.float32)
+        frames.append(KeyframeSamples(pts, emb.astype(np.float32), nrm))
+    trainer = fit_offline(frames, MLPParams(offline_iterations=40, offline_frames=6, pixels_per_frame=200,
+                                            seed=0, num_threads=1))
+    g = np.random.default_rng(5)
+    left = np.stack([g.uniform(-0.9, -0.15, 200), g.uniform(-0.9, 0.9, 200), np.zeros(200)], 1)
+    right = left * np.array([-1, 1, 1])
+    el, er = trainer.embed(left), trainer.embed(right)
+    assert np.linalg.norm(np.median(el, 0) - np.median(er, 0)) > 0.5
+
+
+def test_online_schedule_and_api():
+    p = MLPParams(pixels_per_frame=50, seed=0)
+    trainer = EmbeddingTrainer(p)
+    rng = np.random.default_rng(0)
+    for i in range(55):
+        pts = rng.normal(size=(100, 3)).astype(np.float32)
+        trainer.add_keyframe(pts, np.zeros((100, 3), np.float32), np.tile([0, 0, 1.0], (100, 1)))
+        if i == 9:
+            assert torch.equal(trainer.online_frames(), torch.arange(10))  # all while < 50
+    ids = trainer.online_frames()
+    assert len(ids) == 50 and torch.equal(ids[-10:], torch.arange(45, 55))
+    assert len(set(ids.tolist())) == 50 and int(ids[:40].max()) < 45
+    loss = trainer.step(2)
+    assert np.isfinite(loss) and trainer.iterations == 2
+    assert online_iterations(60) == (600, 10 * sum(range(1, 50)) + 110 * 50)
+    # fit_online runs 10 iterations per keyframe
+    frames = two_plane_frames(n_frames=3, pixels=200)
+    t = fit_online(frames, MLPParams(pixels_per_frame=50, num_threads=1))
+    assert t.iterations == 30 and t.num_keyframes == 3
+
+
+def test_buffer_limits_and_errors():
+    p = MLPParams(pool_per_frame=64, pixels_per_frame=20)
+    trainer = EmbeddingTrainer(p)
+    trainer.add_keyframe(np.zeros((500, 3)), np.zeros((500, 3)), np.tile([0, 0, 1.0], (500, 1)))
+    assert trainer.counts == [64]
+    trainer.add_keyframe(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))  # empty: kept, never drawn
+    assert np.isfinite(trainer.step_on([0, 1])) and np.isnan(trainer.step_on([1]))
+    with pytest.raises(ValueError, match="channels"):
+        trainer.add_keyframe(np.zeros((5, 3)), np.zeros((5, 2)), np.zeros((5, 3)))
+    with pytest.raises(ValueError, match="same number"):
+        trainer.add_keyframe(np.zeros((5, 3)), np.zeros((4, 3)), np.zeros((5, 3)))
+    assert trainer.embed(np.zeros((0, 3))).shape == (0, 3)
