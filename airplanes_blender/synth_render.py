@@ -54,7 +54,7 @@ def _render_settings(scene, spec: dict) -> None:
     cy.samples = int(spec["samples"])
     cy.use_adaptive_sampling = False
     cy.use_animated_seed = False
-    cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 4, 3, 1
+    cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 3, 2, 1
     cy.transmission_bounces, cy.transparent_max_bounces, cy.volume_bounces = 0, 2, 0
     cy.caustics_reflective = cy.caustics_refractive = False
     cy.sample_clamp_indirect = 5.0
@@ -152,6 +152,34 @@ def _rotation_to(direction) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def _quaternion(R: np.ndarray) -> tuple:
+    """(w, x, y, z) unit quaternion of a 3x3 rotation matrix."""
+    R = np.asarray(R, dtype=np.float64)
+    t = np.trace(R)
+    if t > 0:
+        s = 2.0 * np.sqrt(t + 1.0)
+        q = (0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s)
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0, 0.0, 0.0, 0.0]
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    q = np.asarray(q) / np.linalg.norm(q)
+    return tuple(float(x) for x in q)
+
+
+def _place(obj, M: np.ndarray) -> None:
+    """Put ``obj`` at the rigid 4x4 transform ``M``. (Assigning a plain nested list to
+    ``matrix_world`` is silently ignored, so location and rotation are set instead.)"""
+    obj.rotation_mode = "QUATERNION"
+    obj.rotation_quaternion = _quaternion(M[:3, :3])
+    obj.location = tuple(float(x) for x in M[:3, 3])
+
+
 def _light(i: int, spec: dict) -> None:
     kind = spec["kind"]
     data = bpy.data.lights.new(f"light{i}", type={"point": "POINT", "area": "AREA", "spot": "SPOT"}[kind])
@@ -165,13 +193,13 @@ def _light(i: int, spec: dict) -> None:
     if kind == "spot":
         data.spot_size = float(spec["angle"])
     obj = bpy.data.objects.new(f"light{i}", data)
+    bpy.context.scene.collection.objects.link(obj)
     M = np.eye(4)
     M[:3, :3] = _rotation_to(spec["direction"])
     M[:3, 3] = spec["position"]
-    obj.matrix_world = M.tolist()
+    _place(obj, M)
     if hasattr(obj, "visible_camera"):
         obj.visible_camera = False
-    bpy.context.scene.collection.objects.link(obj)
 
 
 def camera_matrix(cam_to_world) -> np.ndarray:
@@ -214,7 +242,7 @@ def render(spec_path: str, out_dir: str) -> list[float]:
     seconds = []
     for k, frame in enumerate(spec["frames"]):
         t0 = time.perf_counter()
-        cam.matrix_world = camera_matrix(frame["cam_to_world"]).tolist()
+        _place(cam, camera_matrix(frame["cam_to_world"]))
         scene.cycles.seed = int(spec.get("seed", 0)) + k
         scene.render.filepath = os.path.join(out_dir, frame["name"] + ".color" + ext)
         bpy.ops.render.render(write_still=True)
