@@ -50,6 +50,8 @@ class ResultData:
     capture_name: str
     method: str
     planes: list[PlaneRecord]
+    # 4x4 rotation taking the capture's up axis to Blender's +Z, when the worker estimated one.
+    z_up_alignment: np.ndarray | None = None
 
 
 def _floats(value: object, n: int, where: str) -> tuple[float, ...]:
@@ -162,4 +164,9 @@ def read_result(directory: str | os.PathLike) -> ResultData:
         ))
     capture = str(doc.get("capture") or "")
     name = Path(capture).name if capture else directory.name
-    return ResultData(directory, name or "AirPlanes", str(doc.get("method") or ""), planes)
+    align = doc.get("z_up_alignment")
+    if align is not None:
+        align = np.asarray([_floats(row, 4, f"{directory / PLANES_JSON}: z_up_alignment")
+                            for row in (align if isinstance(align, list) and len(align) == 4
+                                        else [None] * 4)])
+    return ResultData(directory, name or "AirPlanes", str(doc.get("method") or ""), planes, align)

@@ -12,6 +12,7 @@ import os
 from dataclasses import dataclass
 
 import bpy
+from mathutils import Matrix
 import numpy as np
 
 from .compat import set_base_color
@@ -83,6 +84,22 @@ def _new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
     return obj
 
 
+def _capture_frame(data: ResultData, collection: bpy.types.Collection, created: list
+                   ) -> bpy.types.Object | None:
+    """An empty holding the capture's Z-up alignment; the planes are its children.
+
+    Mesh data and custom properties stay in the capture's own coordinates (what planes.json
+    says); the empty's transform stands the room upright in Blender, and moving it moves all."""
+    if data.z_up_alignment is None:
+        return None
+    frame = bpy.data.objects.new(f"{data.capture_name} frame", None)
+    created.append((bpy.data.objects, frame))
+    frame.empty_display_type = "ARROWS"
+    frame.matrix_basis = Matrix([list(row) for row in data.z_up_alignment])
+    collection.objects.link(frame)
+    return frame
+
+
 def build_planes(data: ResultData, scene: bpy.types.Scene) -> ImportedPlanes:
     """Create the collection and objects for ``data`` in ``scene``; on failure create nothing."""
     created: list = []
@@ -92,10 +109,12 @@ def build_planes(data: ResultData, scene: bpy.types.Scene) -> ImportedPlanes:
         collection["airplanes_result"] = str(data.directory)
         collection["airplanes_method"] = data.method
         scene.collection.children.link(collection)
+        frame = _capture_frame(data, collection, created)
         objects = []
         for plane in data.planes:  # one step per plane, not per vertex
             obj = _new_plane_object(plane, created)
             collection.objects.link(obj)
+            obj.parent = frame
             objects.append(obj)
         return ImportedPlanes(collection, objects)
     except BaseException:

@@ -147,3 +147,22 @@ def test_plane_names_come_from_kinds(ext):
     assert [name("floor"), name("wall"), name("table_top"), name("ceiling")] == [
         "Floor", "Wall", "Table top", "Ceiling"]
     assert name("") == name("other") == "Plane.007"
+
+
+def test_z_up_alignment_stands_the_room_upright(room_result, counts):
+    # A capture whose up axis is -y (as many phone and OpenCV-frame captures are).
+    doc = json.loads((room_result / "planes.json").read_text())
+    align = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1.0]])
+    doc["up"], doc["z_up_alignment"] = [0, -1, 0], align.tolist()
+    (room_result / "planes.json").write_text(json.dumps(doc))
+    before = counts()
+    assert bpy.ops.airplanes.import_result(directory=str(room_result)) == {"FINISHED"}
+    assert counts()["objects"] - before["objects"] == 4  # three planes and their frame
+    frame = bpy.data.objects["test-room frame"]
+    bpy.context.view_layer.update()
+    for obj in frame.children:
+        co = np.empty(3 * len(obj.data.vertices), np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        local = co.reshape(-1, 3) + np.asarray(obj.location)  # capture coordinates
+        world = np.array([list(obj.matrix_world @ v.co) for v in obj.data.vertices[:3]])
+        np.testing.assert_allclose(world, local[:3] @ align[:3, :3].T, atol=1e-5)
