@@ -21,8 +21,8 @@ ablation (per-pixel embeddings averaged in the volume instead of the MLP). Pass 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import cv2
 import numpy as np
@@ -181,5 +181,13 @@ def fused_embedding_channels(colors, depths, Ks, provider: CueProvider,
     return out
 
 
-__all__ = ["AirplanesParams", "KeyframeCues", "SCHEDULES", "compute_cues", "training_samples",
-           "fit_embeddings", "vertex_embeddings", "fused_embedding_channels"]
+__all__ = [
+    "SCHEDULES",
+    "AirplanesParams",
+    "KeyframeCues",
+    "compute_cues",
+    "fit_embeddings",
+    "fused_embedding_channels",
+    "training_samples",
+    "vertex_embeddings",
+]

@@ -63,8 +63,8 @@ weights.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -322,7 +322,7 @@ class EmbeddingTrainer:
         frame_ids = frame_ids[cnts[frame_ids] > 0]
         if frame_ids.numel() == 0:
             return float("nan")
-        pts, x, nrm, valid = self.sample(frame_ids)
+        pts, x, nrm, _valid = self.sample(frame_ids)
         with torch.no_grad():
             pull, push = pair_masks(x, nrm, p.t_e, p.t_n)
         F, P, _ = pts.shape
@@ -428,6 +428,16 @@ def online_iterations(num_keyframes: int, params: MLPParams | None = None) -> tu
     return num_keyframes * p.iterations_per_keyframe, draws
 
 
-__all__ = ["MLPParams", "HarmonicEncoding", "EmbeddingMLP", "pair_masks", "push_pull_loss",
-           "push_pull_loss_reference",
-           "KeyframeSamples", "EmbeddingTrainer", "fit_offline", "fit_online", "online_iterations"]
+__all__ = [
+    "EmbeddingMLP",
+    "EmbeddingTrainer",
+    "HarmonicEncoding",
+    "KeyframeSamples",
+    "MLPParams",
+    "fit_offline",
+    "fit_online",
+    "online_iterations",
+    "pair_masks",
+    "push_pull_loss",
+    "push_pull_loss_reference",
+]

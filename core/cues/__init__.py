@@ -36,5 +36,13 @@ def make_provider(name: str, weights=None, masks=None, **kw) -> CueProvider:
     raise ValueError(f"unknown cue provider {name!r}; choose one of {', '.join(PROVIDERS)}")
 
 
-__all__ = ["CUE_SIZE", "CueProvider", "PlaneCues", "PROVIDERS", "cue_size", "lattice_codes",
-           "make_provider", "resize_inputs"]
+__all__ = [
+    "CUE_SIZE",
+    "PROVIDERS",
+    "CueProvider",
+    "PlaneCues",
+    "cue_size",
+    "lattice_codes",
+    "make_provider",
+    "resize_inputs",
+]

@@ -48,7 +48,7 @@ class PlaneCues:
     def dim(self) -> int:
         return int(self.embedding.shape[-1])
 
-    def check(self) -> "PlaneCues":
+    def check(self) -> PlaneCues:
         h, w = self.planar_prob.shape
         if self.embedding.ndim != 3 or self.embedding.shape[:2] != (h, w):
             raise ValueError(f"embedding must be ({h}, {w}, D), got {self.embedding.shape}")

@@ -81,7 +81,7 @@ def load_weights(path: str | Path, map_location: str = "cpu") -> PlaneCueNet:
         raise WeightsError(f"cue-network weights file not found: {path}")
     try:
         blob = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # unsafe pickles, corrupt or non-torch files all end here
+    except Exception as exc:  # noqa: BLE001 -- unsafe pickles, corrupt or non-torch files all end here
         raise WeightsError(f"{path}: cannot be read as a safe (weights_only) torch weights file: "
                            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
     if not isinstance(blob, dict):
@@ -146,7 +146,7 @@ class LearnedCues:
         return int(self.model.config["embedding_dim"])
 
     @classmethod
-    def from_file(cls, path: str | Path, device: str = "cpu", **kw) -> "LearnedCues":
+    def from_file(cls, path: str | Path, device: str = "cpu", **kw) -> LearnedCues:
         return cls(load_weights(path), device=device, **kw)
 
     def __call__(self, color, depth, K, index: int | None = None) -> PlaneCues:

@@ -10,8 +10,8 @@ oracle: depth, fusion, the MLP and the grouping stay the same.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -50,7 +50,7 @@ class OracleCues:
         self.codes = lattice_codes(max_planes + 1, self.embedding_dim)  # last one: non-planar
 
     @classmethod
-    def from_scene(cls, root: str | Path, frame_names: Sequence[str], **kw) -> "OracleCues":
+    def from_scene(cls, root: str | Path, frame_names: Sequence[str], **kw) -> OracleCues:
         """Masks ``root/gt/instances/<name>.png`` of a synthetic scene folder, in keyframe order."""
         folder = Path(root) / "gt" / "instances"
         names = list(frame_names)

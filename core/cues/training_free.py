@@ -98,7 +98,7 @@ def _plane_fit(n: np.ndarray, s1: np.ndarray, s2: np.ndarray):
     nn = np.maximum(n, 1)[:, None]
     mean = s1 / nn
     cov = s2 / nn[..., None] - mean[:, :, None] * mean[:, None, :]
-    w, v = np.linalg.eigh(cov)
+    _w, v = np.linalg.eigh(cov)
     normal = v[:, :, 0]
     return normal, -(normal * mean).sum(1), mean
 
@@ -272,7 +272,7 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     p = params or TrainingFreeParams()
     color, depth, K = check_inputs(color, depth, K)
     if normals is None:
-        normals, normal_valid = normals_from_depth(depth, K, p.normal_window, p.normal_step)
+        normals, _normal_valid = normals_from_depth(depth, K, p.normal_window, p.normal_step)
     labels = superpixels(color, depth, normals, p) if initial is None else \
         np.where(depth > 0, initial, -1).astype(np.int32)
     if labels.max() < 0:

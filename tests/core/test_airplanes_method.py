@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.airplanes_method import (AirplanesParams, compute_cues, fused_embedding_channels,
-                                   training_samples, vertex_embeddings)
+from core.airplanes_method import (
+    AirplanesParams,
+    compute_cues,
+    fused_embedding_channels,
+    training_samples,
+    vertex_embeddings,
+)
 from core.cues.normals import backproject
 from core.cues.oracle import OracleCues
 from core.cues.training_free import TrainingFreeCues
@@ -72,7 +77,7 @@ def med(e):
 
 
 def test_oracle_embeddings_separate_planes_on_the_box_room(box_frames):
-    emb, (ep, ew, ef), timings, calls, n = _fit_box(box_frames)
+    emb, (_ep, ew, ef), timings, calls, n = _fit_box(box_frames)
     assert emb.shape == (n, 3) and emb.dtype == np.float32
     assert {"cues", "mlp_fit", "mlp_embed"} <= set(timings) and timings["mlp_iterations"] == 60
     assert calls and calls[-1] == 1.0 and all(0 <= c <= 1 for c in calls)
@@ -86,7 +91,7 @@ def test_oracle_embeddings_separate_planes_on_the_box_room(box_frames):
     "them already satisfied) a coplanar poster seen in 4 of 12 frames is not pushed off its wall "
     "in a short offline fit; on 60 box-room keyframes it separates only after ~300 iterations"))
 def test_oracle_embeddings_separate_a_poster_from_its_wall(box_frames):
-    _, (ep, ew, ef), _, _, _ = _fit_box(box_frames)
+    _, (ep, ew, _ef), _, _, _ = _fit_box(box_frames)
     assert np.linalg.norm(med(ep) - med(ew)) > 0.5
 
 
@@ -105,7 +110,7 @@ def test_training_samples_are_world_points_within_range(box_frames):
 
 
 def test_default_provider_end_to_end_and_fused_channels(box_frames):
-    colors, depths, Ks, poses, masks = box_frames
+    colors, depths, Ks, poses, _masks = box_frames
     params = AirplanesParams(cue_width=128, mlp=MLPParams(offline_iterations=5, offline_frames=2, num_threads=1))
     provider = TrainingFreeCues()
     cues = compute_cues(colors[:3], depths[:3], Ks[:3], provider, params)

@@ -120,7 +120,7 @@ def test_training_free_keeps_a_shaded_wall_one_segment(noisy):
     if noisy:
         depth = kinect_noise(depth, seed=1)
     cues = TrainingFreeCues()(wall_image(poster=False, shading=True), depth, K)
-    ids, cnt = np.unique(cues.segments[cues.segments >= 0], return_counts=True)
+    _ids, cnt = np.unique(cues.segments[cues.segments >= 0], return_counts=True)
     assert cnt.max() / cnt.sum() > 0.99
     assert cues.valid.mean() > 0.9
 

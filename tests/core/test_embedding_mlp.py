@@ -6,9 +6,19 @@ import numpy as np
 import pytest
 import torch
 
-from core.embedding_mlp import (EmbeddingMLP, EmbeddingTrainer, HarmonicEncoding, KeyframeSamples,
-                                MLPParams, fit_offline, fit_online, online_iterations, pair_masks,
-                                push_pull_loss, push_pull_loss_reference)
+from core.embedding_mlp import (
+    EmbeddingMLP,
+    EmbeddingTrainer,
+    HarmonicEncoding,
+    KeyframeSamples,
+    MLPParams,
+    fit_offline,
+    fit_online,
+    online_iterations,
+    pair_masks,
+    push_pull_loss,
+    push_pull_loss_reference,
+)
 
 
 def test_harmonic_encoding_is_144_dims():
