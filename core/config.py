@@ -6,13 +6,20 @@ from dataclasses import asdict, dataclass
 
 from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 
-METHODS = ("geometry",)
+# geometry: the paper's geometry-only RANSAC baseline; airplanes: 2-D cues distilled by the
+# per-scene MLP, RANSAC on geometry + embeddings; airplanes-fused: the paper's ablation without
+# test-time optimisation (per-pixel embeddings averaged in the TSDF instead of the MLP).
+METHODS = ("airplanes", "geometry", "airplanes-fused")
+CUES = ("default", "oracle", "learned")
 UP_AXES = ("auto", "+x", "-x", "+y", "-y", "+z", "-z")
 
 
 @dataclass
 class ReconstructionConfig:
-    method: str = "geometry"
+    method: str = "airplanes"
+    cues: str = "default"
+    weights: str | None = None  # cue-network weights for --cues learned
+    instances: str | None = None  # ground-truth instance masks folder for --cues oracle
     # Keyframes: a new one every 10 cm or 10 degrees of camera motion.
     keyframe_translation: float = MIN_TRANSLATION_M
     keyframe_rotation_deg: float = MIN_ROTATION_DEG

@@ -65,3 +65,21 @@ def working_size(frame: Frame, max_width: int) -> tuple[int, int]:
     if w <= max_width:
         return (w, h)
     return (max_width, max(1, round(h * max_width / w)))
+
+
+def load_color_for_depth(frame: Frame, size: tuple[int, int]) -> np.ndarray:
+    """Colour as uint8 RGB (h, w, 3) warped into the depth camera's pixels at ``size`` (w, h).
+
+    Colour and depth cameras share a centre in the formats read here (ScanNet exports and
+    7-Scenes register them that way), so the warp is the homography K_depth K_color^-1; where
+    the two intrinsics are equal it is a plain resize.
+    """
+    bgr = _imread(frame.color_path, cv2.IMREAD_COLOR)
+    if tuple(size) != bgr.shape[1::-1]:
+        bgr = cv2.resize(bgr, tuple(size), interpolation=cv2.INTER_AREA)
+    K_color = scale_intrinsics(frame.K, frame.color_size, size)
+    H = depth_intrinsics(frame, size) @ np.linalg.inv(K_color)
+    if not np.allclose(H, np.eye(3), atol=1e-4):
+        bgr = cv2.warpPerspective(bgr, H, tuple(size), flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_REPLICATE)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

@@ -17,15 +17,15 @@ from .colors import plane_colors
 from .config import ReconstructionConfig
 from .errors import EmptyResultError, MemoryBudgetError
 from .gravity import capture_up, plane_kinds, z_up_alignment
-from .images import depth_intrinsics, load_depth, working_size
+from .images import depth_intrinsics, load_color_for_depth, load_depth, working_size
 from .keyframes import select_keyframes
 from .output import ResultWriter
 from .plyio import write_ply
 from .progress import Progress
 from .readers import read_capture
 
-STAGE_WEIGHTS = {"read": 1, "keyframes": 0.5, "depth": 4, "fusion": 6, "mesh": 2, "grouping": 4,
-                 "planarize": 1, "write": 1}
+STAGE_WEIGHTS = {"read": 1, "keyframes": 0.5, "depth": 4, "cues": 6, "fusion": 6, "mesh": 2,
+                 "embeddings": 8, "grouping": 4, "planarize": 1, "write": 1}
 
 
 @dataclass
@@ -78,7 +78,6 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
     from .grouping import GroupingParams, group_planes
     from .meshing import extract_mesh
     from .planarize import planarize
-    from .tsdf import TSDFParams, fuse_tsdf
 
     device = resolve_device(config.device)
     with ResultWriter(out_dir) as writer:
@@ -93,22 +92,35 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         progress.stage("depth", "loading depth")
         frames = load_keyframe_depth(keyframes, config, progress)
 
+        cues = None
+        if config.method != "geometry":
+            progress.stage("cues", f"2-D plane cues ({config.cues})")
+            cues, provider = keyframe_cues(keyframes, frames, config, progress)
+
         progress.stage("fusion", "fusing depth into the TSDF")
-        tsdf_params = TSDFParams(voxel_size=config.voxel_size, trunc_voxels=config.trunc_voxels,
-                                 max_depth=config.max_depth, weight_cap=config.weight_cap)
-        if config.memory_budget_gib is not None:
-            tsdf_params.memory_budget_bytes = int(config.memory_budget_gib * 2**30)
-        volume = fuse_tsdf(frames.depths, frames.Ks, frames.poses, tsdf_params, device=device,
-                           progress=progress.update)
+        features = None
+        if config.method == "airplanes-fused":
+            from .airplanes_method import fused_embedding_channels
+
+            features = fused_embedding_channels(None, frames.depths, frames.Ks, provider, cues=cues)
+        volume = fuse(frames, config, device, features, progress)
 
         progress.stage("mesh", "extracting the mesh")
         mesh = extract_mesh(volume)
         del volume
 
+        embeddings = None
+        if config.method == "airplanes":
+            progress.stage("embeddings", "fitting the per-scene embedding MLP")
+            embeddings = mlp_embeddings(frames, cues, provider, mesh.vertices, progress)
+        elif config.method == "airplanes-fused":
+            embeddings = mesh.features[:, 1:]  # channel 0 is the planar probability
+
         progress.stage("grouping", f"finding planes ({config.method})")
-        labels = group_planes(mesh.vertices, mesh.normals, mesh.edges, method=config.method,
-                              params=GroupingParams(seed=config.seed), progress=progress.update,
-                              device=device)
+        labels = group_planes(mesh.vertices, mesh.normals, mesh.edges,
+                              method="geometry" if embeddings is None else "embedding",
+                              embeddings=embeddings, params=GroupingParams(seed=config.seed),
+                              progress=progress.update, device=device)
 
         progress.stage("planarize", "planarizing")
         planar = planarize(mesh.vertices, mesh.faces, mesh.normals, labels)
@@ -116,23 +128,71 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
             raise EmptyResultError("no planes were found in the reconstructed mesh")
 
         progress.stage("write", "writing results")
-        summary = write_results(writer, capture, keep, config, mesh, planar, device, progress)
+        summary = write_results(writer, capture, keep, config, mesh, planar, embeddings, device,
+                                progress)
         writer.commit()
     progress.done(str(out_dir), summary)
     return summary
 
 
+def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, features, progress):
+    from .tsdf import TSDFParams, fuse_tsdf
+
+    params = TSDFParams(voxel_size=config.voxel_size, trunc_voxels=config.trunc_voxels,
+                        max_depth=config.max_depth, weight_cap=config.weight_cap)
+    if config.memory_budget_gib is not None:
+        params.memory_budget_bytes = int(config.memory_budget_gib * 2**30)
+    return fuse_tsdf(frames.depths, frames.Ks, frames.poses, params, features=features,
+                     device=device, progress=progress.update)
+
+
+def keyframe_cues(keyframes: Capture, frames: DepthFrames, config: ReconstructionConfig,
+                  progress: Progress):
+    """The 2-D plane cues of every keyframe, and the provider that made them."""
+    from .airplanes_method import compute_cues
+    from .cues import make_provider
+    from .cues.oracle import OracleCues
+
+    if config.cues == "oracle":
+        root = Path(config.instances).parent.parent if config.instances else keyframes.root
+        provider = OracleCues.from_scene(root, frames.names)
+    else:
+        provider = make_provider(config.cues, weights=config.weights)
+    size = (frames.depths.shape[2], frames.depths.shape[1])
+    colors = [load_color_for_depth(f, size) for f in keyframes.frames]
+    return compute_cues(colors, frames.depths, frames.Ks, provider, progress=progress.update), provider
+
+
+def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray, progress: Progress
+                   ) -> np.ndarray:
+    from .airplanes_method import AirplanesParams, vertex_embeddings
+
+    params = AirplanesParams()
+    params.max_depth = min(params.max_depth, float(frames.depths.max()) + 1.0)
+    timings: dict = {}
+    emb = vertex_embeddings(None, frames.depths, frames.Ks, frames.poses, vertices, provider,
+                            params, progress.update, cues=cues, timings=timings)
+    progress.extra["mlp"] = timings
+    return emb
+
+
 def write_results(writer: ResultWriter, capture: Capture, keep: list[int],
-                  config: ReconstructionConfig, mesh, planar, device: str, progress: Progress) -> dict:
+                  config: ReconstructionConfig, mesh, planar, embeddings, device: str,
+                  progress: Progress) -> dict:
     up = world_up(capture, planar, config.up)
     kinds = plane_kinds(planar.normals, planar.centroids, planar.areas, up)
     colors = plane_colors(len(planar.normals))
     rgb = (colors[planar.plane_id] * 255).round().astype(np.uint8)
-    write_ply(writer.path("planar_mesh.ply"), planar.vertices, planar.faces, {
-        "red": rgb[:, 0], "green": rgb[:, 1], "blue": rgb[:, 2],
-        "plane_id": planar.plane_id.astype(np.int32)})
-    write_ply(writer.path("mesh.ply"), mesh.vertices, mesh.faces, {
-        "nx": mesh.normals[:, 0], "ny": mesh.normals[:, 1], "nz": mesh.normals[:, 2]})
+    mesh_attrs = {"nx": mesh.normals[:, 0], "ny": mesh.normals[:, 1], "nz": mesh.normals[:, 2]}
+    planar_attrs = {"red": rgb[:, 0], "green": rgb[:, 1], "blue": rgb[:, 2],
+                    "plane_id": planar.plane_id.astype(np.int32)}
+    if embeddings is not None:
+        emb = np.asarray(embeddings, np.float32)
+        mesh_attrs.update({f"emb_{k}": emb[:, k] for k in range(emb.shape[1])})
+        planar_emb = emb[planar.source_index]
+        planar_attrs.update({f"emb_{k}": planar_emb[:, k] for k in range(emb.shape[1])})
+    write_ply(writer.path("planar_mesh.ply"), planar.vertices, planar.faces, planar_attrs)
+    write_ply(writer.path("mesh.ply"), mesh.vertices, mesh.faces, mesh_attrs)
     planes = [{
         "id": i, "normal": planar.normals[i].tolist(), "offset": float(planar.offsets[i]),
         "centroid": planar.centroids[i].tolist(), "area": float(planar.areas[i]),
@@ -150,6 +210,7 @@ def write_results(writer: ResultWriter, capture: Capture, keep: list[int],
         "complete": True, "version": __version__, "capture": str(capture.root),
         "capture_format": capture.format, "keyframes": [capture.frames[i].name for i in keep],
         "config": config.to_dict(), "stage_seconds": dict(progress.stage_seconds),
+        "substage_seconds": progress.extra,
         "total_seconds": sum(progress.stage_seconds.values()), "counts": summary,
         "device": device, "libraries": library_versions()})
     return summary

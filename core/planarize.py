@@ -132,6 +132,7 @@ class PlanarResult:
     centroids: np.ndarray
     areas: np.ndarray
     vertex_counts: np.ndarray
+    source_index: np.ndarray | None = None  # (V',) index of each output vertex in the input
 
     @property
     def num_planes(self) -> int:
@@ -189,4 +190,4 @@ def planarize(vertices, faces, normals, labels) -> PlanarResult:
     vertex_counts = np.bincount(plane_id, minlength=num_planes).astype(np.int64)
     return PlanarResult(vertices=out_vertices32, faces=out_faces, plane_id=plane_id.astype(np.int64),
                         normals=plane_n, offsets=offsets, centroids=centroids, areas=areas,
-                        vertex_counts=vertex_counts)
+                        vertex_counts=vertex_counts, source_index=np.flatnonzero(used))

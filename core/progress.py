@@ -26,6 +26,7 @@ class Progress:
     weights: dict[str, float]
     stream: TextIO | None = field(default_factory=lambda: sys.stdout)
     stage_seconds: dict[str, float] = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)  # finer timings a stage reports (for report.json)
     _stage: str = ""
     _t0: float = 0.0
 

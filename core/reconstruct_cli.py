@@ -11,7 +11,7 @@ import signal
 import sys
 import traceback
 
-from .config import METHODS, UP_AXES, ReconstructionConfig
+from .config import CUES, METHODS, UP_AXES, ReconstructionConfig
 from .errors import AirPlanesError
 from .progress import Progress
 
@@ -30,7 +30,16 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Reconstruct planes from a posed capture.")
     p.add_argument("capture", help="capture folder (7-Scenes / 3DMatch frame layout)")
     p.add_argument("--out", required=True, help="result folder (created; results replace old ones)")
-    p.add_argument("--method", choices=METHODS, default=d.method)
+    p.add_argument("--method", choices=METHODS, default=d.method,
+                   help="airplanes: 2-D plane cues distilled into 3-D embeddings (default); "
+                        "geometry: geometry-only RANSAC; airplanes-fused: per-pixel embeddings "
+                        "fused in the TSDF, no test-time optimisation")
+    p.add_argument("--cues", choices=CUES, default=d.cues,
+                   help="2-D plane cues: default (training-free), oracle (ground-truth masks of "
+                        "a synthetic scene), learned (a cue network from --weights)")
+    p.add_argument("--weights", help="cue-network weights file for --cues learned")
+    p.add_argument("--instances", help="ground-truth instance masks folder (gt/instances) for "
+                                       "--cues oracle; default: the capture's own")
     p.add_argument("--voxel-size", type=float, default=d.voxel_size, help="TSDF voxel, metres")
     p.add_argument("--max-depth", type=float, default=d.max_depth, help="depth cut-off, metres")
     p.add_argument("--max-width", type=int, default=d.max_width, help="working image width, pixels")
@@ -50,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
     return ReconstructionConfig(
-        method=args.method, voxel_size=args.voxel_size, max_depth=args.max_depth,
+        method=args.method, cues=args.cues, weights=args.weights, instances=args.instances,
+        voxel_size=args.voxel_size, max_depth=args.max_depth,
         max_width=args.max_width, max_keyframes=args.max_keyframes,
         keyframe_translation=args.keyframe_translation, keyframe_rotation_deg=args.keyframe_rotation,
         memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up, device=args.device)

@@ -24,7 +24,7 @@ def run_worker(repo_root, *args):
 @pytest.fixture(scope="module")
 def box_room_result(repo_root, box_room_capture, tmp_path_factory):
     out = tmp_path_factory.mktemp("result")
-    proc, lines = run_worker(repo_root, box_room_capture, "--out", out)
+    proc, lines = run_worker(repo_root, box_room_capture, "--out", out, "--method", "geometry")
     assert proc.returncode == 0, proc.stderr + proc.stdout
     return out, lines
 
@@ -39,9 +39,32 @@ def test_protocol_lines(box_room_result):
     assert lines[-1]["type"] == "done" and lines[-1]["summary"]["planes"] >= 5
 
 
+def _match_planes(planes):
+    """Each seen box-room plane matched by exactly one result plane (normal 2 deg, offset 2 cm)."""
+    seen = {name: (np.array(n, float), d) for name, (n, d) in PLANES.items() if name != "ceiling"}
+    for name, (normal, offset) in seen.items():
+        match = [p for p in planes if np.dot(p["normal"], normal) > np.cos(np.deg2rad(2))
+                 and abs(p["offset"] - offset) < 0.02]
+        assert len(match) == 1, f"{name}: {len(match)} planes match"
+    return seen
+
+
+def test_airplanes_method_finds_the_box_room_planes(repo_root, box_room_capture, tmp_path):
+    proc, lines = run_worker(repo_root, box_room_capture, "--out", tmp_path, "--method", "airplanes")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    planes = json.loads((tmp_path / "planes.json").read_text())["planes"]
+    seen = _match_planes([p for p in planes if p["area"] > 0.2])
+    assert len([p for p in planes if p["area"] > 0.2]) == len(seen)
+    _, _, attrs = read_ply(tmp_path / "planar_mesh.ply")
+    assert {"emb_0", "emb_1", "emb_2"} <= set(attrs)
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert {"cues", "embeddings", "grouping"} <= set(report["stage_seconds"])
+
+
 def test_finds_the_box_room_planes(box_room_result):
     out, _ = box_room_result
     planes = json.loads((out / "planes.json").read_text())["planes"]
+    _match_planes(planes)
     seen = {name: (np.array(n, float), d) for name, (n, d) in PLANES.items() if name != "ceiling"}
     for name, (normal, offset) in seen.items():
         match = [p for p in planes if np.dot(p["normal"], normal) > np.cos(np.deg2rad(2))
