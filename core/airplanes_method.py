@@ -148,42 +148,81 @@ def vertex_embeddings(colors, depths, Ks, poses, vertices, provider: CueProvider
     return emb
 
 
-def fused_embedding_channels(colors, depths, Ks, provider: CueProvider,
-                             params: AirplanesParams | None = None, progress: ProgressFn | None = None,
-                             *, cues: KeyframeCues | None = None, timings: dict | None = None) -> np.ndarray:
-    """(N, 1 + D, H, W) float32 TSDF feature channels at the resolution of ``depths``.
+def _channels(c: PlaneCues, depth: np.ndarray, channels: str) -> np.ndarray:
+    h, w = depth.shape
+    if c.shape == (h, w):
+        prob, emb = c.planar_prob, c.embedding
+    else:
+        prob = cv2.resize(c.planar_prob, (w, h), interpolation=cv2.INTER_LINEAR)
+        emb = cv2.resize(c.embedding, (w, h), interpolation=cv2.INTER_NEAREST).reshape(h, w, -1)
+    has = depth > 0
+    parts = []
+    if channels in ("all", "planar"):
+        parts.append(np.where(has, prob, 0)[None])
+    if channels in ("all", "embedding"):
+        parts.append(np.where(has[None], np.moveaxis(emb, -1, 0), 0))
+    return np.concatenate(parts, 0).astype(np.float32)
 
-    Channel 0: planar probability (bilinear upsampling); channels 1..D: the per-pixel embedding
-    (nearest). Pixels without depth get 0 everywhere (they are not fused anyway).
+
+class FusedChannels:
+    """Lazy (N, C, H, W) sequence of per-keyframe TSDF feature channels (``fuse_tsdf`` accepts
+    sequences of per-frame arrays): frame ``i`` is upsampled only when asked for, so the feature
+    images of hundreds of 640x480 keyframes are never all in memory at once."""
+
+    def __init__(self, cues: KeyframeCues, depths, channels: str = "all"):
+        if channels not in ("all", "planar", "embedding"):
+            raise ValueError(f"channels must be all, planar or embedding, got {channels!r}")
+        if len(cues) != len(depths):
+            raise ValueError(f"{len(cues)} keyframes of cues for {len(depths)} depth images")
+        shapes = {np.shape(d) for d in depths}
+        if len(shapes) > 1:
+            raise ValueError("all depth images must have one size")
+        self.cues, self.depths, self.channels = cues, depths, channels
+
+    def __len__(self) -> int:
+        return len(self.cues)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return _channels(self.cues.cues[i], np.asarray(self.depths[i]), self.channels)
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+    @property
+    def num_channels(self) -> int:
+        dim = self.cues.cues[0].dim if len(self.cues) else 0
+        return {"all": 1 + dim, "planar": 1, "embedding": dim}[self.channels]
+
+
+def fused_embedding_channels(colors, depths, Ks, provider: CueProvider,
+                             params: AirplanesParams | None = None,
+                             progress: ProgressFn | None = None, *,
+                             cues: KeyframeCues | None = None, timings: dict | None = None,
+                             channels: str = "all", lazy: bool = False):
+    """(N, C, H, W) float32 TSDF feature channels at the resolution of ``depths``.
+
+    ``channels="all"``: channel 0 the planar probability (bilinear upsampling), channels 1..D the
+    per-pixel embedding (nearest); ``"planar"`` or ``"embedding"``: only those. Pixels without
+    depth get 0 (they are not fused anyway). ``lazy=True`` returns a :class:`FusedChannels`
+    sequence instead of one array (for many or large keyframes).
     """
     p = params or AirplanesParams()
     if cues is None:
         cues = compute_cues(colors, depths, Ks, provider, p, progress)
         if timings is not None:
             timings["cues"] = cues.seconds
-    n = len(depths)
-    if len(cues) != n:
-        raise ValueError(f"{len(cues)} keyframes of cues for {n} depth images")
-    h, w = np.shape(depths[0])
-    out = np.zeros((n, 1 + cues.cues[0].dim if n else 1, h, w), np.float32)
-    for i, c in enumerate(cues.cues):  # one keyframe per step
-        if np.shape(depths[i]) != (h, w):
-            raise ValueError("all depth images must have one size")
-        if c.shape == (h, w):
-            prob, emb = c.planar_prob, c.embedding
-        else:
-            prob = cv2.resize(c.planar_prob, (w, h), interpolation=cv2.INTER_LINEAR)
-            emb = cv2.resize(c.embedding, (w, h), interpolation=cv2.INTER_NEAREST)
-            emb = emb.reshape(h, w, -1)
-        has = np.asarray(depths[i]) > 0
-        out[i, 0] = np.where(has, prob, 0)
-        out[i, 1:] = np.where(has[None], np.moveaxis(emb, -1, 0), 0)
-    return out
+    seq = FusedChannels(cues, depths, channels)
+    if lazy:
+        return seq
+    if len(seq) == 0:
+        return np.zeros((0, seq.num_channels, 1, 1), np.float32)
+    return np.stack(list(seq))
 
 
 __all__ = [
     "SCHEDULES",
     "AirplanesParams",
+    "FusedChannels",
     "KeyframeCues",
     "compute_cues",
     "fit_embeddings",

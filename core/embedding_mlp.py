@@ -48,6 +48,15 @@ after ~300 iterations x 16 frames, not after 100. ``push_mean="violating"`` (ave
 pairs still closer than ``t_p``) separates it in 100 iterations but inflates the embedding scale
 and destroys within-plane compactness (recall 0.23-0.27 at r_e = 0.5), so it is not the default.
 
+On a synthetic room (``python -m core synth --seed 3 --frames 60 --size 256x192 --renderer raster
+--depth-noise``; the same score on 30k visible GT-mesh vertices of 19 planes, 2 seeds each):
+training-free cues, offline 100x16: recall 0.83, contamination 0.25 (online 600 iterations: 0.68 /
+0.30); oracle cues, 100x16: 0.82-0.85 / 0.24-0.27, 300x16: 0.85-0.86 / 0.16-0.17, 300x6:
+0.86-0.89 / 0.15-0.17 (~1.4x the CPU of 100x16); training-free cues 300x6: 0.77-0.85 /
+0.22-0.28. Oracle cues do not beat the training-free ones at 100 iterations: the MLP, not the
+2-D cues, limits separation at this budget. Tune ``offline_iterations`` / ``offline_frames``
+on the benchmark's ``val`` split with the real grouping.
+
 CPU cost per iteration (16 frames x 400 pixels, 1 thread, CPU time on the shared dev machine):
 pair masks ~10 ms, MLP forward+backward ~17 ms, loss ~17 ms (75 ms with plain autograd).
 ``num_threads=1`` is several times faster than 2 threads when the 2 cores are contended.

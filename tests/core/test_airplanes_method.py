@@ -89,7 +89,8 @@ def test_oracle_embeddings_separate_planes_on_the_box_room(box_frames):
 @pytest.mark.xfail(strict=False, reason=(
     "known limitation: with the paper's loss (push term averaged over *all* push pairs, most of "
     "them already satisfied) a coplanar poster seen in 4 of 12 frames is not pushed off its wall "
-    "in a short offline fit; on 60 box-room keyframes it separates only after ~300 iterations"))
+    "in a short offline fit; on 60 box-room keyframes it separated after 300 iterations x 16 frames, "
+    "not after 100 x 16 or 300 x 6"))
 def test_oracle_embeddings_separate_a_poster_from_its_wall(box_frames):
     _, (ep, ew, _ef), _, _, _ = _fit_box(box_frames)
     assert np.linalg.norm(med(ep) - med(ew)) > 0.5
@@ -119,6 +120,10 @@ def test_default_provider_end_to_end_and_fused_channels(box_frames):
     assert chans.shape == (3, 4, 120, 160) and chans.dtype == np.float32
     assert 0 <= chans[:, 0].min() and chans[:, 0].max() <= 1
     assert (chans[:, :, ~(depths[0] > 0)][0] == 0).all()
+    lazy = fused_embedding_channels(None, depths[:3], None, provider, cues=cues, lazy=True)
+    assert len(lazy) == 3 and np.array_equal(lazy[1], chans[1])
+    planar = fused_embedding_channels(None, depths[:3], None, provider, cues=cues, channels="planar")
+    assert planar.shape == (3, 1, 120, 160) and np.array_equal(planar[:, 0], chans[:, 0])
     timings = {}
     emb = vertex_embeddings(None, None, None, poses[:3], np.zeros((10, 3)), provider, params,
                             cues=cues, timings=timings)
