@@ -38,6 +38,18 @@ METHODS: dict[str, Method] = {m.name: m for m in [
            "geometry-only sequential RANSAC (distance + normal test) on exact sensor depth"),
     Method("geometry-noisy", ("--method", "geometry"), "noisy",
            "geometry-only sequential RANSAC on the Kinect-like noisy depth"),
+    Method("airplanes", ("--method", "airplanes"), "clean",
+           "AirPlanes: training-free 2-D cues distilled by the per-scene MLP, exact depth"),
+    Method("airplanes-noisy", ("--method", "airplanes"), "noisy",
+           "AirPlanes on the Kinect-like noisy depth"),
+    Method("airplanes-fused", ("--method", "airplanes-fused"), "clean",
+           "per-pixel embeddings fused in the TSDF, no test-time optimisation (paper's ablation)"),
+    Method("airplanes-fused-noisy", ("--method", "airplanes-fused"), "noisy",
+           "the same ablation on noisy depth"),
+    Method("airplanes-oracle", ("--method", "airplanes", "--cues", "oracle"), "clean",
+           "AirPlanes with ground-truth instance masks as the 2-D cues (upper bound)"),
+    Method("airplanes-oracle-noisy", ("--method", "airplanes", "--cues", "oracle"), "noisy",
+           "the upper bound on noisy depth"),
 ]}
 
 

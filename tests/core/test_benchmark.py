@@ -128,13 +128,15 @@ def test_two_scene_smoke_run(tmp_path):
     out = tmp_path / "bench.json"
     cmd = [sys.executable, "-m", "core", "benchmark", "--split", "val", "--scenes", "2",
            "--frames", "12", "--synth-args=--size 160x120 --renderer raster --gt-spacing 0.04",
-           "--points", "50000", "--cache", str(tmp_path / "cache"), "--json", str(out)]
+           "--points", "50000", "--cache", str(tmp_path / "cache"),
+           "--methods", "geometry,geometry-noisy,airplanes", "--json", str(out)]
     r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900, check=False)
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     assert "| method | scenes | chamfer ↓ |" in r.stdout
     assert "| geometry | 2 |" in r.stdout and "| geometry-noisy | 2 |" in r.stdout
     doc = json.loads(out.read_text())
-    assert len(doc["rows"]) == 4 and all(row["ok"] for row in doc["rows"])
+    assert "| airplanes | 2 |" in r.stdout
+    assert len(doc["rows"]) == 6 and all(row["ok"] for row in doc["rows"])
     for row in doc["rows"]:
         for _, group, key, _ in cli.COLUMNS:
             assert math.isfinite(row[group][key]), (row["scene"], row["method"], group, key)
@@ -142,6 +144,6 @@ def test_two_scene_smoke_run(tmp_path):
     noisy = [r for r in doc["rows"] if r["method"] == "geometry-noisy"]
     assert all(Path(r["scene_dir"], "gt", "depth_clean").is_dir() for r in noisy)
     # A second run reuses the cached scenes (nothing generated again).
-    r2 = subprocess.run(cmd[:-2] + ["--methods", "geometry", "--scenes", "1"], cwd=REPO,
+    r2 = subprocess.run(cmd[:-4] + ["--methods", "geometry", "--scenes", "1"], cwd=REPO,
                         capture_output=True, text=True, timeout=600, check=False)
     assert r2.returncode == 0 and "generating" not in r2.stderr
