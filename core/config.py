@@ -34,6 +34,9 @@ class ReconstructionConfig:
     memory_budget_gib: float | None = None
     # Grouping (NOTES.md step 4).
     seed: int = 0
+    # Per-scene MLP, offline schedule (core/embedding_mlp.py): iterations x keyframes per step.
+    mlp_iterations: int = 100
+    mlp_frames: int = 16
     # World up axis for plane kinds and Z-up alignment: "auto" or one of +x -x +y -y +z -z.
     up: str = "auto"
     device: str = "auto"

@@ -112,7 +112,7 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         embeddings = None
         if config.method == "airplanes":
             progress.stage("embeddings", "fitting the per-scene embedding MLP")
-            embeddings = mlp_embeddings(frames, cues, provider, mesh.vertices, progress)
+            embeddings = mlp_embeddings(frames, cues, provider, mesh.vertices, config, progress)
         elif config.method == "airplanes-fused":
             embeddings = mesh.features[:, 1:]  # channel 0 is the planar probability
 
@@ -163,12 +163,14 @@ def keyframe_cues(keyframes: Capture, frames: DepthFrames, config: Reconstructio
     return compute_cues(colors, frames.depths, frames.Ks, provider, progress=progress.update), provider
 
 
-def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray, progress: Progress
-                   ) -> np.ndarray:
+def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray,
+                   config: ReconstructionConfig, progress: Progress) -> np.ndarray:
     from .airplanes_method import AirplanesParams, vertex_embeddings
+    from .embedding_mlp import MLPParams
 
-    params = AirplanesParams()
-    params.max_depth = min(params.max_depth, float(frames.depths.max()) + 1.0)
+    mlp = MLPParams(offline_iterations=config.mlp_iterations, offline_frames=config.mlp_frames,
+                    seed=config.seed)
+    params = AirplanesParams(max_depth=config.max_depth, mlp=mlp)
     timings: dict = {}
     emb = vertex_embeddings(None, frames.depths, frames.Ks, frames.poses, vertices, provider,
                             params, progress.update, cues=cues, timings=timings)

@@ -52,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refuse volumes larger than this (default: from free memory)")
     p.add_argument("--up", choices=UP_AXES, default=d.up,
                    help="world up axis of the capture (default: from the cameras and the floor)")
+    p.add_argument("--mlp-iterations", type=int, default=d.mlp_iterations,
+                   help="per-scene embedding MLP: optimisation steps (offline schedule)")
+    p.add_argument("--mlp-frames", type=int, default=d.mlp_frames,
+                   help="per-scene embedding MLP: keyframes drawn per step")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
     return p
@@ -63,7 +67,8 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         voxel_size=args.voxel_size, max_depth=args.max_depth,
         max_width=args.max_width, max_keyframes=args.max_keyframes,
         keyframe_translation=args.keyframe_translation, keyframe_rotation_deg=args.keyframe_rotation,
-        memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up, device=args.device)
+        memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up,
+        mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames, device=args.device)
 
 
 def main(argv: list[str]) -> int:
