@@ -30,6 +30,10 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
         box = col.box()
         box.label(text="Parameters", icon="PREFERENCES")
         box.prop(settings, "method")
+        if settings.method != "geometry":
+            box.prop(settings, "cues")
+            if settings.cues == "learned":
+                box.prop(settings, "weights")
         box.prop(settings, "voxel_size")
         box.prop(settings, "max_depth")
         sub = box.column(align=True)

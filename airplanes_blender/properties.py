@@ -10,10 +10,19 @@ from .worker import ReconstructParams
 _D = ReconstructParams()
 
 METHOD_ITEMS = [
+    ("airplanes", "AirPlanes",
+     "2-D plane cues distilled by a per-scene MLP into 3D-consistent embeddings; RANSAC on "
+     "geometry and embeddings (splits posters, doors and frames from their walls)"),
     ("geometry", "Geometry",
      "Reconstruction + sequential RANSAC on the TSDF mesh (the paper's geometry-only baseline)"),
-    ("airplanes", "AirPlanes",
-     "Learned 3D-consistent plane embeddings (not available in this version)"),
+    ("airplanes-fused", "Fused Embeddings",
+     "Per-pixel embeddings averaged in the TSDF, no per-scene MLP (faster, less consistent)"),
+]
+
+CUE_ITEMS = [
+    ("default", "Training-free", "Colour superpixels merged by plane fit; needs no weights"),
+    ("learned", "Learned", "A cue network loaded from a weights file"),
+    ("oracle", "Ground Truth", "Instance masks of a synthetic scene (gt/instances), for testing"),
 ]
 
 STATUS_ITEMS = [
@@ -33,8 +42,13 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
         name="Output", subtype="DIR_PATH",
         description=("Folder the worker writes its result into. Empty: a folder named after the "
                      "capture in the extension's user folder"))
-    method: bpy.props.EnumProperty(name="Method", items=METHOD_ITEMS, default="geometry",
+    method: bpy.props.EnumProperty(name="Method", items=METHOD_ITEMS, default="airplanes",
                                    description="How planes are found")
+    cues: bpy.props.EnumProperty(name="Plane Cues", items=CUE_ITEMS, default="default",
+                                 description="Where the AirPlanes method's 2-D plane cues come from")
+    weights: bpy.props.StringProperty(
+        name="Weights", subtype="FILE_PATH",
+        description="Cue-network weights file (loaded safely, tensors only) for Learned cues")
     voxel_size: bpy.props.FloatProperty(
         name="Voxel Size", default=_D.voxel_size, min=0.005, soft_max=0.2, max=1.0, step=1,
         precision=3, subtype="DISTANCE", unit="LENGTH",
@@ -64,7 +78,8 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
 
     def params(self) -> ReconstructParams:
         return ReconstructParams(
-            method=self.method, voxel_size=self.voxel_size, max_depth=self.max_depth,
+            method=self.method, cues=self.cues, weights=bpy.path.abspath(self.weights) if self.weights else "",
+            voxel_size=self.voxel_size, max_depth=self.max_depth,
             max_keyframes=self.max_keyframes, min_translation=self.keyframe_translation,
             min_rotation_deg=self.keyframe_rotation)
 

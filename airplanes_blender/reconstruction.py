@@ -4,6 +4,8 @@ ended in the scene's settings. The operators in ``operators/`` drive this, modal
 from __future__ import annotations
 
 import atexit
+import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -119,7 +121,20 @@ def finish(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:
         settings.status = "CANCELLED" if result.status == "cancelled" else "FAILED"
         settings.message = result.message
         settings.summary = ""
+        remove_staging(settings.result_dir)
     return result
+
+
+def remove_staging(out_dir: str) -> None:
+    """Remove the worker's hidden staging folders from ``out_dir``.
+
+    The worker removes its own on failure or SIGTERM; one killed outright (SIGKILL after the
+    grace period, a crash) cannot, and its half-written files must not linger."""
+    if not out_dir or not os.path.isdir(out_dir):
+        return
+    for entry in os.scandir(out_dir):
+        if entry.is_dir() and entry.name.startswith(".staging-"):
+            shutil.rmtree(entry.path, ignore_errors=True)
 
 
 def summary_text(result: JobResult, planes: int) -> str:

@@ -62,7 +62,9 @@ def resolve_python(configured: str = "") -> tuple[str, str]:
 class ReconstructParams:
     """The worker options the UI exposes; ``max_keyframes`` 0 means no limit."""
 
-    method: str = "geometry"
+    method: str = "airplanes"
+    cues: str = "default"
+    weights: str = ""
     voxel_size: float = 0.04
     max_depth: float = 3.0
     max_keyframes: int = 0
@@ -79,6 +81,10 @@ def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.P
             "--max-depth", f"{params.max_depth:g}",
             "--keyframe-translation", f"{params.min_translation:g}",
             "--keyframe-rotation", f"{params.min_rotation_deg:g}"]
+    if params.method != "geometry":
+        argv += ["--cues", params.cues]
+        if params.weights:
+            argv += ["--weights", params.weights]
     if params.max_keyframes > 0:
         argv += ["--max-keyframes", str(params.max_keyframes)]
     return argv

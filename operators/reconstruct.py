@@ -141,7 +141,7 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
             settings.status, settings.message = "FAILED", str(exc).strip()
             self.report({"ERROR"}, f"AirPlanes: import failed: {str(exc).strip()}")
             return {"CANCELLED"}
-        planes = len(set(bpy.data.objects) - before)
+        planes = len([o for o in set(bpy.data.objects) - before if o.type == "MESH"])
         settings.summary = reconstruction.summary_text(result, planes)
         self.report({"INFO"}, f"AirPlanes: {settings.summary}")
         return {"FINISHED"}

@@ -63,5 +63,5 @@ def test_disable_and_enable_again(extension):
     finally:
         bpy.ops.preferences.addon_enable(module=extension)
     assert hasattr(bpy.types.Scene, "airplanes")
-    assert bpy.context.scene.airplanes.method == "geometry"
+    assert bpy.context.scene.airplanes.method == "airplanes"
     assert bpy.ops.airplanes.import_result.poll()

@@ -95,9 +95,10 @@ def test_reconstruct_end_to_end(capture, tmp_path, counts):
     assert report["complete"] is True
     planes = json.loads((out / "planes.json").read_text())["planes"]
     collection = bpy.data.collections[Path(capture).name]
-    objects = list(collection.objects)
+    objects = [o for o in collection.objects if o.type == "MESH"]
     assert len(objects) == len(planes) >= (6 if "AIRPLANES_TEST_CAPTURE" not in os.environ else 1)
-    assert counts()["objects"] - before["objects"] == len(planes)
+    assert counts()["objects"] - before["objects"] == len(planes) + 1  # and the capture frame
+    assert all(o.parent is not None and o.parent.type == "EMPTY" for o in objects)
     by_id = {p["id"]: p for p in planes}
     for obj in objects:
         plane = by_id[obj["plane_id"]]
@@ -169,5 +170,5 @@ def test_headless_script_writes_blend_and_png(capture, worker_python, tmp_path):
     assert struct.unpack(">II", png.read_bytes()[16:24]) == (96, 72)
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     collection = bpy.data.collections[Path(capture).name]
-    assert len(collection.objects) >= 1
-    assert all("plane_id" in o for o in collection.objects)
+    meshes = [o for o in collection.objects if o.type == "MESH"]
+    assert len(meshes) >= 1 and all("plane_id" in o for o in meshes)
