@@ -27,12 +27,19 @@ def _bounds(objects: list[bpy.types.Object]) -> tuple[Vector, float]:
     return Vector(((lo + hi) / 2).tolist()), float(np.linalg.norm(hi - lo) / 2) or 1.0
 
 
+def world_plane(obj: bpy.types.Object) -> tuple[Vector, float]:
+    """``(n, d)`` of the object's plane in world coordinates (its custom properties are in the
+    capture's frame; the parent frame only rotates it, so the offset is unchanged)."""
+    parent = obj.parent.matrix_world.to_3x3() if obj.parent is not None else Matrix.Identity(3)
+    return (parent @ Vector(obj["normal"])).normalized(), float(obj["offset"])
+
+
 def up_direction(objects: list[bpy.types.Object], centre: Vector) -> Vector:
     """The floor's normal turned towards the scene when a plane is labelled floor, else +Z."""
     for obj in objects:
         if obj.get("kind") == "floor" and "normal" in obj:
-            n = Vector(obj["normal"]).normalized()
-            return n if n.dot(centre) + obj["offset"] >= 0 else -n
+            n, d = world_plane(obj)
+            return n if n.dot(centre) + d >= 0 else -n
     return Vector((0.0, 0.0, 1.0))
 
 
@@ -94,7 +101,7 @@ def occluders(objects: list[bpy.types.Object], camera: bpy.types.Object) -> list
     for obj in objects:
         if "normal" not in obj:
             continue
-        n, d = Vector(obj["normal"]), obj["offset"]
+        n, d = world_plane(obj)
         if (n.dot(eye) + d) * (n.dot(centre) + d) < 0:
             hidden.append(obj)
     return hidden if len(hidden) < len(objects) else []

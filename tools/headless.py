@@ -35,6 +35,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--blend", type=Path, required=True, help=".blend file to write")
     p.add_argument("--png", type=Path, help="also render the planes to this PNG")
     p.add_argument("--out", type=Path, help="worker result folder (default: the extension's)")
+    p.add_argument("--method", default="airplanes",
+                   choices=("airplanes", "geometry", "airplanes-fused"), help="how planes are found")
+    p.add_argument("--cues", default="default", choices=("default", "learned", "oracle"),
+                   help="2-D plane cues of the AirPlanes method")
     p.add_argument("--worker-python", help="interpreter for the worker (needs torch etc.)")
     p.add_argument("--samples", type=int, default=16, help="Cycles samples for --png")
     p.add_argument("--resolution", type=int, nargs=2, default=(960, 720), metavar=("W", "H"))
@@ -87,6 +91,8 @@ def main(argv: list[str]) -> int:
         bpy.ops.wm.save_userpref()
     batch = importlib.import_module(f"{package.__name__}.airplanes_blender.batch")
     bpy.ops.wm.read_homefile(use_empty=True)
+    settings = bpy.context.scene.airplanes
+    settings.method, settings.cues = args.method, args.cues
     try:
         done = batch.run(args.capture.resolve(), args.blend, png=args.png, output_dir=args.out,
                          samples=args.samples, resolution=tuple(args.resolution))
