@@ -169,7 +169,7 @@ def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray,
     from .embedding_mlp import MLPParams
 
     mlp = MLPParams(offline_iterations=config.mlp_iterations, offline_frames=config.mlp_frames,
-                    seed=config.seed)
+                    n_frequencies=config.mlp_frequencies, seed=config.seed)
     params = AirplanesParams(max_depth=config.max_depth, mlp=mlp)
     timings: dict = {}
     emb = vertex_embeddings(None, frames.depths, frames.Ks, frames.poses, vertices, provider,

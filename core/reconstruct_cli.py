@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-scene embedding MLP: optimisation steps (offline schedule)")
     p.add_argument("--mlp-frames", type=int, default=d.mlp_frames,
                    help="per-scene embedding MLP: keyframes drawn per step")
+    p.add_argument("--mlp-frequencies", type=int, default=d.mlp_frequencies,
+                   help="per-scene embedding MLP: harmonic encoding frequencies")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
     return p
@@ -68,7 +70,8 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         max_width=args.max_width, max_keyframes=args.max_keyframes,
         keyframe_translation=args.keyframe_translation, keyframe_rotation_deg=args.keyframe_rotation,
         memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up,
-        mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames, device=args.device)
+        mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames,
+        mlp_frequencies=args.mlp_frequencies, device=args.device)
 
 
 def main(argv: list[str]) -> int:
