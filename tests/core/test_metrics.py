@@ -274,7 +274,7 @@ def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
         pose = np.loadtxt(pose_file)
         frames.append((render_depth(pose), K, pose))
     seen = visible_in_frames(v, frames, margin=0.02)
-    assert 0.3 < seen.mean() < 1.0  # e.g. the floor under the table is not seen
+    assert 0.3 < seen.mean() < 1.0  # e.g. the ceiling is not seen
     (scene / "gt").mkdir()
     write_ply(scene / "gt" / "planes_mesh.ply", v, f,
               {"plane_id": ids, "visible": seen.astype(np.uint8)})
@@ -295,13 +295,13 @@ def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
     assert "chamfer (cm)" in r.stdout and "VOI" in r.stdout
     result = json.loads(out.read_text())
     g, s, p = result["geometry"], result["segmentation"], result["planar"]
-    # The cameras look at the walls from a circle around the table: they see the four walls and
-    # some floor, not the ceiling or the table.
-    assert result["counts"]["gt_planes_seen"] == 5 and len(p["planes"]) == 5
+    # The cameras look across the table from a circle around it: they see the four walls, the
+    # floor and the table's top and sides, never the ceiling.
+    assert result["counts"]["gt_planes_seen"] == 10 and len(p["planes"]) == 10
     # 1 cm off along each normal, plus the sampling's own spacing (~1.8 cm at 50,000 points in
     # this 62 m^2 room; with the paper's 200,000 it would be ~0.9 cm).
     assert 1.0 < g["chamfer"] < 3.0 and g["f1"] > 95
-    assert g["pred_points_visible"] < 0.5 * g["pred_points"]  # ceiling, table, most floor unseen
+    assert g["pred_points_visible"] < 0.85 * g["pred_points"]  # the ceiling (a fifth) is unseen
     # Two GT walls in one predicted segment: H(G|P) > 0 only; the other three are exact.
     assert 0.2 < s["voi"] < 1 and 0.7 < s["ri"] < 1 and 0.5 < s["sc"] < 0.95
     by_gt = {q["gt_plane"]: q for q in p["planes"]}
