@@ -32,8 +32,8 @@ Implementation notes, all measured on the 2-core dev machine (torch 2.x CPU):
   slower than arithmetic): validity is a 0/1 float weight from ``sign``; the outer sums of the
   affine voxel -> pixel map are small matrix products (4x faster than broadcast adds);
 - fusion runs on one CPU thread by default (``TSDFParams.cpu_threads``): its ops are small
-  (~10^5 elements), and two threads were slower here (317 vs 434 frames/s) and collapse when
-  the other core is busy.
+  (~10^5 elements), and two threads were slower in every run here (317 vs 434 frames/s at 4 cm
+  at best, 22-43 vs 345-459 while other work kept the second core busy).
 
 Voxel ``(i, j, k)`` has its centre at ``origin + (i, j, k) * voxel_size`` (world metres).
 Unobserved voxels have ``weight == 0`` and ``tsdf == 1``.
@@ -632,11 +632,11 @@ def fuse_tsdf(depths, Ks, poses, params: TSDFParams | None = None, features=None
 
     Speed (CPU, one thread; 334 640x480 frames of 7-Scenes RedKitchen, preloaded, depth <= 3 m,
     bounds included; medians of 3 runs on the shared 2-core dev machine, whose load moves
-    timings 2-3x): 4 cm ~430 frames/s when the machine was quiet, 125-270 under load; 2 cm
-    75-135 frames/s under load. Open3D 0.19 ScalableTSDFVolume on one thread, interleaved with
-    those runs: 139-256 and 65-110 frames/s (PEERS.md: 297 and 140 frames/s on two quiet cores).
-    A frame costs the truncation band of the surface it sees (~100k voxels at 4 cm, ~340k at
-    2 cm, about a third of them observed), not the volume of the room.
+    timings 2-3x): 4 cm 431-459 frames/s in the quietest runs, 125-345 under load; 2 cm
+    77-134 frames/s. Open3D 0.19 ScalableTSDFVolume on one thread in the same sessions: 288
+    (quietest) and 139-256 frames/s at 4 cm, 65-110 at 2 cm (PEERS.md: 297 and 140 frames/s on
+    two quiet cores). A frame costs the truncation band of the surface it sees (~100k voxels at
+    4 cm, ~340k at 2 cm, about a third of them observed), not the volume of the room.
     """
     params = params or TSDFParams()
     n = len(depths)
