@@ -93,7 +93,7 @@ def test_planar_mesh_lies_on_its_planes(box_room_result):
 
 def test_deterministic(repo_root, box_room_capture, box_room_result, tmp_path):
     out, _ = box_room_result
-    proc, _ = run_worker(repo_root, box_room_capture, "--out", tmp_path)
+    proc, _ = run_worker(repo_root, box_room_capture, "--out", tmp_path, "--method", "geometry")
     assert proc.returncode == 0
     assert (tmp_path / "planar_mesh.ply").read_bytes() == (out / "planar_mesh.ply").read_bytes()
 
