@@ -104,31 +104,21 @@ def _assert_failed_cleanly(proc, lines, out, match):
     assert not out.exists() or list(out.iterdir()) == []
 
 
-def test_missing_frame_fails_cleanly(repo_root, box_room_capture, tmp_path):
+@pytest.mark.parametrize("name, damage, match", [
+    ("frame-000004.depth.png", None, "frame-000004"),
+    ("frame-000007.depth.png", b"\x89PNG broken", "frame-000007.depth.png"),
+    ("frame-000001.pose.txt", b"1 0 0 0\n0 1 0 0\n0 0 1 inf\n0 0 0 1\n", "frame-000001.pose.txt"),
+], ids=["missing depth", "corrupt depth", "non-finite pose"])
+def test_bad_frame_fails_cleanly(repo_root, box_room_capture, tmp_path, name, damage, match):
     cap = tmp_path / "cap"
     shutil.copytree(box_room_capture, cap)
-    (cap / "frame-000004.depth.png").unlink()
+    if damage is None:
+        (cap / name).unlink()
+    else:
+        (cap / name).write_bytes(damage)
     out = tmp_path / "out"
-    proc, lines = run_worker(repo_root, cap, "--out", out)
-    _assert_failed_cleanly(proc, lines, out, "frame-000004")
-
-
-def test_corrupt_depth_fails_cleanly(repo_root, box_room_capture, tmp_path):
-    cap = tmp_path / "cap"
-    shutil.copytree(box_room_capture, cap)
-    (cap / "frame-000007.depth.png").write_bytes(b"\x89PNG broken")
-    out = tmp_path / "out"
-    proc, lines = run_worker(repo_root, cap, "--out", out)
-    _assert_failed_cleanly(proc, lines, out, "frame-000007.depth.png")
-
-
-def test_non_rigid_pose_fails_cleanly(repo_root, box_room_capture, tmp_path):
-    cap = tmp_path / "cap"
-    shutil.copytree(box_room_capture, cap)
-    (cap / "frame-000001.pose.txt").write_text("1 0 0 0\n0 1 0 0\n0 0 1 inf\n0 0 0 1\n")
-    out = tmp_path / "out"
-    proc, lines = run_worker(repo_root, cap, "--out", out)
-    _assert_failed_cleanly(proc, lines, out, "frame-000001.pose.txt")
+    proc, lines = run_worker(repo_root, cap, "--out", out, "--method", "geometry")
+    _assert_failed_cleanly(proc, lines, out, match)
 
 
 def test_empty_mesh_fails_cleanly(repo_root, box_room_capture, tmp_path):
