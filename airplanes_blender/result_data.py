@@ -38,6 +38,8 @@ class PlaneRecord:
     kind: str
     vertices: np.ndarray  # (n, 3) float32, world coordinates minus centroid
     faces: np.ndarray  # (m, 3) int32 into ``vertices``
+    # (n, 3) float32 in [0, 1]: the per-vertex plane embedding as a colour, when the result has one
+    embedding_rgb: np.ndarray | None = None
 
     @property
     def vertex_count(self) -> int:
@@ -85,7 +87,16 @@ def _read_planes_json(path: Path) -> dict:
     return doc
 
 
-def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _embedding_rgb(attrs: dict) -> np.ndarray | None:
+    """emb_0..emb_2 scaled to [0, 1] over the whole result, so that colours compare across planes."""
+    if not all(f"emb_{k}" in attrs for k in range(3)):
+        return None
+    emb = np.stack([attrs[f"emb_{k}"] for k in range(3)], axis=1).astype(np.float32)
+    lo, hi = emb.min(axis=0), emb.max(axis=0)
+    return (emb - lo) / np.maximum(hi - lo, 1e-6)
+
+
+def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     if not path.is_file():
         raise ResultError(f"{path} not found: not a result folder")
     try:
@@ -98,7 +109,7 @@ def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise ResultError(f"{path}: vertex positions are not all finite")
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise ResultError(f"{path}: faces refer to vertices that do not exist")
-    return vertices, faces, attrs["plane_id"].astype(np.int64)
+    return vertices, faces, attrs["plane_id"].astype(np.int64), _embedding_rgb(attrs)
 
 
 def _group_starts(sorted_keys: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -114,7 +125,7 @@ def read_result(directory: str | os.PathLike) -> ResultData:
     """
     directory = Path(directory)
     doc = _read_planes_json(directory / PLANES_JSON)
-    vertices, faces, plane_id = _read_mesh(directory / PLANAR_MESH)
+    vertices, faces, plane_id, embedding_rgb = _read_mesh(directory / PLANAR_MESH)
 
     entries = doc["planes"]
     ids = []
@@ -161,6 +172,7 @@ def read_result(directory: str | os.PathLike) -> ResultData:
             kind=str(entry.get("kind") or ""),
             vertices=(pts - np.asarray(centroid, np.float32)).astype(np.float32),
             faces=local[faces[f_order[f_start[i]:f_end[i]]]].astype(np.int32),
+            embedding_rgb=None if embedding_rgb is None else embedding_rgb[idx],
         ))
     capture = str(doc.get("capture") or "")
     name = Path(capture).name if capture else directory.name

@@ -59,11 +59,23 @@ def _fill_mesh(mesh: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) ->
     mesh.validate(verbose=False)
 
 
+EMBEDDING_ATTRIBUTE = "AirPlanes embedding"
+
+
+def _add_embedding_colors(mesh: bpy.types.Mesh, rgb: np.ndarray) -> None:
+    """The per-vertex plane embedding as a colour attribute (Solid view > Attribute shows it)."""
+    attr = mesh.color_attributes.new(EMBEDDING_ATTRIBUTE, "FLOAT_COLOR", "POINT")
+    rgba = np.concatenate([rgb, np.ones((len(rgb), 1), np.float32)], axis=1)
+    attr.data.foreach_set("color", np.ascontiguousarray(rgba, np.float32).ravel())
+
+
 def _new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
     name = plane_name(plane)
     mesh = bpy.data.meshes.new(name)
     created.append((bpy.data.meshes, mesh))
     _fill_mesh(mesh, plane.vertices, plane.faces)
+    if plane.embedding_rgb is not None:
+        _add_embedding_colors(mesh, plane.embedding_rgb)
 
     rgba = (*(plane.color or _fallback_color(plane.id)), 1.0)
     material = bpy.data.materials.new(name)

@@ -166,3 +166,22 @@ def test_z_up_alignment_stands_the_room_upright(room_result, counts):
         local = co.reshape(-1, 3) + np.asarray(obj.location)  # capture coordinates
         world = np.array([list(obj.matrix_world @ v.co) for v in obj.data.vertices[:3]])
         np.testing.assert_allclose(world, local[:3] @ align[:3, :3].T, atol=1e-5)
+
+
+def test_embeddings_arrive_as_a_colour_attribute(room_result):
+    from core.plyio import read_ply, write_ply
+
+    v, f, attrs = read_ply(room_result / "planar_mesh.ply")
+    emb = np.stack([np.linspace(-1, 1, len(v)), np.zeros(len(v)), np.ones(len(v))], 1)
+    write_ply(room_result / "planar_mesh.ply", v, f,
+              {**attrs, **{f"emb_{k}": emb[:, k].astype(np.float32) for k in range(3)}})
+    assert bpy.ops.airplanes.import_result(directory=str(room_result)) == {"FINISHED"}
+    floor = bpy.data.collections["test-room"].objects["Floor"]
+    attr = floor.data.color_attributes["AirPlanes embedding"]
+    rgba = np.empty(4 * len(floor.data.vertices), np.float32)
+    attr.data.foreach_get("color", rgba)
+    rgba = rgba.reshape(-1, 4)
+    pid = attrs["plane_id"]
+    expect = (emb[pid == floor["plane_id"], 0] + 1) / 2  # scaled over the whole result
+    np.testing.assert_allclose(rgba[:, 0], expect, atol=1e-5)
+    assert np.all(rgba[:, 3] == 1.0)
