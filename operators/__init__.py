@@ -4,20 +4,25 @@ from __future__ import annotations
 
 import bpy
 
+from .import_capture import AIRPLANES_OT_import_capture, file_handler_class, menu_func_import
 from .import_result import AIRPLANES_OT_import_result
 from .reconstruct import AIRPLANES_OT_cancel, AIRPLANES_OT_reconstruct
 
-CLASSES = (AIRPLANES_OT_import_result, AIRPLANES_OT_reconstruct, AIRPLANES_OT_cancel)
+_FILE_HANDLER = file_handler_class()
+CLASSES = (AIRPLANES_OT_import_result, AIRPLANES_OT_import_capture, AIRPLANES_OT_reconstruct,
+           AIRPLANES_OT_cancel) + ((_FILE_HANDLER,) if _FILE_HANDLER is not None else ())
 
 
 def register() -> None:
     for cls in CLASSES:
         bpy.utils.register_class(cls)
+    bpy.types.TOPBAR_MT_file_import.append(menu_func_import)
 
 
 def unregister() -> None:
     from ..airplanes_blender import reconstruction
 
     reconstruction.cancel_active()  # never leave a worker running behind a disabled extension
+    bpy.types.TOPBAR_MT_file_import.remove(menu_func_import)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

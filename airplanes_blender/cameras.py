@@ -1,0 +1,242 @@
+"""Cameras from a posed capture: a new collection named after the capture, holding an empty
+"<capture> frame" with the capture's Z-up alignment and one camera per frame (or one animated
+camera with a key per frame), each seeing what its image shows.
+
+The capture is read by the worker's interpreter (``python -m core.readers.dump``): Blender's
+Python has no OpenCV. Poses stay in the capture's own coordinates under the frame empty, as the
+planes of an imported result do, so cameras and planes of one capture line up.
+
+From K (OpenCV pixel centres: the top-left pixel's centre is (0, 0)) and the image size (w, h),
+with ``sensor_fit = HORIZONTAL`` and a 36 mm sensor:
+
+- ``lens = fx * sensor_width / w``;
+- pixel aspect ``pixel_aspect_y / pixel_aspect_x = fx / fy`` (each at least 1, as Blender wants);
+- ``shift_x = ((w - 1) / 2 - cx) / w``, ``shift_y = (cy - (h - 1) / 2) * (fx / fy) / w``;
+- camera axes: OpenCV (x right, y down, z forward) to Blender's (x right, y up, looking down -z):
+  ``R_blender = R_cv @ diag(1, -1, -1)``.
+
+All or nothing: if any step fails, every datablock created so far is removed again.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+from mathutils import Matrix
+import numpy as np
+
+from .worker import extension_root, worker_env
+
+__all__ = ["CaptureImportError", "ImportedCameras", "build_cameras", "camera_settings",
+           "import_capture", "read_capture_json"]
+
+SENSOR_WIDTH = 36.0  # mm
+OPENCV_TO_BLENDER = np.diag([1.0, -1.0, -1.0, 1.0])
+DUMP_TIMEOUT_S = 300
+
+
+class CaptureImportError(Exception):
+    """The capture could not be read or its cameras not built; the message is for the user."""
+
+
+@dataclass
+class ImportedCameras:
+    collection: bpy.types.Collection
+    frame: bpy.types.Object
+    cameras: list[bpy.types.Object]
+    warnings: list[str]
+
+
+def read_capture_json(capture: str | os.PathLike, python: str) -> dict:
+    """Run the worker's interpreter on ``core.readers.dump`` and return what it prints."""
+    argv = [python, "-m", "core.readers.dump", str(capture)]
+    try:
+        run = subprocess.run(argv, cwd=str(extension_root()), env=worker_env(),
+                             stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                             encoding="utf-8", timeout=DUMP_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise CaptureImportError(f"could not run the capture reader with {python}: {exc}") from exc
+    if run.returncode != 0:
+        lines = [ln for ln in (run.stderr or "").strip().splitlines() if ln.strip()]
+        raise CaptureImportError(lines[-1] if lines else
+                                 f"the capture reader failed (exit status {run.returncode})")
+    try:
+        data = json.loads(run.stdout)
+    except ValueError as exc:
+        raise CaptureImportError(f"the capture reader printed no valid JSON: {exc}") from exc
+    if not data.get("frames"):
+        raise CaptureImportError(f"{capture}: the capture has no frames")
+    return data
+
+
+def camera_settings(K, size) -> dict:
+    """Blender camera and render settings reproducing intrinsics ``K`` for an image ``size``."""
+    K = np.asarray(K, dtype=np.float64)
+    w, h = int(size[0]), int(size[1])
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    ycor = fx / fy  # pixel_aspect_y / pixel_aspect_x
+    return {
+        "lens": fx * SENSOR_WIDTH / w,
+        "shift_x": ((w - 1) / 2.0 - cx) / w,
+        "shift_y": (cy - (h - 1) / 2.0) * ycor / w,
+        "pixel_aspect_x": 1.0 if ycor >= 1.0 else 1.0 / ycor,
+        "pixel_aspect_y": ycor if ycor >= 1.0 else 1.0,
+        "resolution": (w, h),
+    }
+
+
+def _blender_pose(cam_to_world) -> Matrix:
+    pose = np.asarray(cam_to_world, dtype=np.float64) @ OPENCV_TO_BLENDER
+    return Matrix([list(row) for row in pose])
+
+
+def _background(cam_data: bpy.types.Camera, path: str, created: list) -> None:
+    existing = {im.as_pointer() for im in bpy.data.images}
+    image = bpy.data.images.load(path, check_existing=True)
+    if image.as_pointer() not in existing:
+        created.append((bpy.data.images, image))
+    cam_data.show_background_images = True
+    bg = cam_data.background_images.new()
+    bg.image = image
+    bg.alpha = 0.5
+    bg.display_depth = "BACK"
+
+
+def _set_intrinsics(cam_data: bpy.types.Camera, settings: dict) -> None:
+    cam_data.sensor_fit = "HORIZONTAL"
+    cam_data.sensor_width = SENSOR_WIDTH
+    cam_data.lens = settings["lens"]
+    cam_data.shift_x = settings["shift_x"]
+    cam_data.shift_y = settings["shift_y"]
+
+
+def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
+                  background_images: bool = False) -> ImportedCameras:
+    """Create the collection, the frame empty and the cameras for ``data`` (the dump's JSON)."""
+    frames = data["frames"]
+    name = data.get("name") or "Capture"
+    first = camera_settings(frames[0]["K"], frames[0]["color_size"])
+    warnings = list(data.get("warnings", []))
+    sizes = {tuple(f["color_size"]) for f in frames}
+    if len(sizes) > 1:
+        warnings.append(f"frames have {len(sizes)} image sizes; the render resolution is the "
+                        f"first frame's {first['resolution'][0]}x{first['resolution'][1]}")
+    aspects = {round(camera_settings(f["K"], f["color_size"])["pixel_aspect_y"]
+                     / camera_settings(f["K"], f["color_size"])["pixel_aspect_x"], 6)
+               for f in frames}
+    if len(aspects) > 1:
+        warnings.append("frames have different fx/fy ratios; the pixel aspect is the first "
+                        "frame's")
+
+    created: list = []
+    render = scene.render
+    saved_render = (render.resolution_x, render.resolution_y, render.resolution_percentage,
+                    render.pixel_aspect_x, render.pixel_aspect_y)
+    saved_camera = scene.camera
+    try:
+        collection = bpy.data.collections.new(name)
+        created.append((bpy.data.collections, collection))
+        collection["airplanes_capture"] = str(data.get("root", ""))
+        collection["capture_format"] = str(data.get("format", ""))
+        collection["frame_names"] = [f["name"] for f in frames]
+        collection["up"] = [float(x) for x in data.get("up", (0.0, 0.0, 1.0))]
+        scene.collection.children.link(collection)
+
+        frame = bpy.data.objects.new(f"{name} frame", None)
+        created.append((bpy.data.objects, frame))
+        frame.empty_display_type = "ARROWS"
+        alignment = data.get("z_up_alignment") or np.eye(4).tolist()
+        frame.matrix_basis = Matrix([list(row) for row in alignment])
+        frame["capture_format"] = collection["capture_format"]
+        collection.objects.link(frame)
+
+        cameras = []
+        if animated:
+            cam_data = bpy.data.cameras.new(name)
+            created.append((bpy.data.cameras, cam_data))
+            cam = bpy.data.objects.new(name, cam_data)
+            created.append((bpy.data.objects, cam))
+            collection.objects.link(cam)
+            cam.parent = frame
+            cam.rotation_mode = "QUATERNION"
+            cam["frame_names"] = [f["name"] for f in frames]
+            cam["K"] = [v for f in frames for row in f["K"] for v in row]  # 9 per frame
+            for i, f in enumerate(frames):
+                key = scene.frame_start + i
+                _set_intrinsics(cam_data, camera_settings(f["K"], f["color_size"]))
+                for prop in ("lens", "shift_x", "shift_y"):
+                    cam_data.keyframe_insert(prop, frame=key)
+                cam.matrix_basis = _blender_pose(f["cam_to_world"])
+                cam.keyframe_insert("location", frame=key)
+                cam.keyframe_insert("rotation_quaternion", frame=key)
+            if cam_data.animation_data is not None:
+                created.insert(1, (bpy.data.actions, cam_data.animation_data.action))
+            if cam.animation_data is not None:
+                created.insert(1, (bpy.data.actions, cam.animation_data.action))
+            if background_images:
+                _background_sequence(cam_data, frames, created)
+            scene.frame_end = scene.frame_start + len(frames) - 1
+            cameras.append(cam)
+        else:
+            for f in frames:  # one step per camera
+                cam_data = bpy.data.cameras.new(f["name"])
+                created.append((bpy.data.cameras, cam_data))
+                _set_intrinsics(cam_data, camera_settings(f["K"], f["color_size"]))
+                cam = bpy.data.objects.new(f["name"], cam_data)
+                created.append((bpy.data.objects, cam))
+                collection.objects.link(cam)
+                cam.parent = frame
+                cam.matrix_basis = _blender_pose(f["cam_to_world"])
+                cam["frame_name"] = f["name"]
+                cam["K"] = [v for row in f["K"] for v in row]
+                cam["image_size"] = list(f["color_size"])
+                cam["color_path"] = f["color_path"]
+                if background_images:
+                    _background(cam_data, f["color_path"], created)
+                cameras.append(cam)
+
+        render.resolution_x, render.resolution_y = first["resolution"]
+        render.resolution_percentage = 100
+        render.pixel_aspect_x = first["pixel_aspect_x"]
+        render.pixel_aspect_y = first["pixel_aspect_y"]
+        scene.camera = cameras[0]
+        return ImportedCameras(collection, frame, cameras, warnings)
+    except BaseException:
+        scene.camera = saved_camera
+        (render.resolution_x, render.resolution_y, render.resolution_percentage,
+         render.pixel_aspect_x, render.pixel_aspect_y) = saved_render
+        for blocks, block in reversed(created):  # objects before their data
+            if block is not None:
+                blocks.remove(block)
+        raise
+
+
+def _background_sequence(cam_data: bpy.types.Camera, frames: list, created: list) -> None:
+    """The animated camera's background: each frame's image, switched by a keyed alpha."""
+    for i, f in enumerate(frames):
+        _background(cam_data, f["color_path"], created)
+    # One background per frame; only the current frame's is shown (alpha keyed 0/1 would need
+    # per-background animation paths): show the first, the rest are there for the user to pick.
+    for i, bg in enumerate(cam_data.background_images):
+        bg.show_background_image = i == 0
+
+
+def import_capture(capture: str | os.PathLike, python: str, scene: bpy.types.Scene | None = None,
+                   animated: bool = False, background_images: bool = False) -> ImportedCameras:
+    """Read ``capture`` with the worker's interpreter and build its cameras in ``scene``.
+
+    Raises :class:`CaptureImportError` for a missing or malformed capture; the scene is then
+    unchanged."""
+    path = Path(capture).expanduser()
+    if not path.exists():
+        raise CaptureImportError(f"capture not found: {path}")
+    data = read_capture_json(path, python)
+    try:
+        return build_cameras(data, scene or bpy.context.scene, animated, background_images)
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise CaptureImportError(f"{path}: could not build the cameras: {exc}") from exc
