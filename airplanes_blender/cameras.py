@@ -174,12 +174,11 @@ def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
                 cam.matrix_basis = _blender_pose(f["cam_to_world"])
                 cam.keyframe_insert("location", frame=key)
                 cam.keyframe_insert("rotation_quaternion", frame=key)
-            if cam_data.animation_data is not None:
-                created.insert(1, (bpy.data.actions, cam_data.animation_data.action))
-            if cam.animation_data is not None:
-                created.insert(1, (bpy.data.actions, cam.animation_data.action))
             if background_images:
-                _background_sequence(cam_data, frames, created)
+                _background_sequence(cam_data, frames, scene.frame_start, created)
+            for block in (cam_data, cam):  # actions removed after their users
+                if block.animation_data is not None and block.animation_data.action:
+                    created.insert(1, (bpy.data.actions, block.animation_data.action))
             scene.frame_end = scene.frame_start + len(frames) - 1
             cameras.append(cam)
         else:
@@ -216,14 +215,35 @@ def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
         raise
 
 
-def _background_sequence(cam_data: bpy.types.Camera, frames: list, created: list) -> None:
-    """The animated camera's background: each frame's image, switched by a keyed alpha."""
-    for i, f in enumerate(frames):
+def _background_sequence(cam_data: bpy.types.Camera, frames: list, first_key: int,
+                         created: list) -> None:
+    """The animated camera's background: every frame's image, each keyed to show (alpha 1)
+    on its own frame only, with constant interpolation."""
+    for f in frames:
         _background(cam_data, f["color_path"], created)
-    # One background per frame; only the current frame's is shown (alpha keyed 0/1 would need
-    # per-background animation paths): show the first, the rest are there for the user to pick.
     for i, bg in enumerate(cam_data.background_images):
-        bg.show_background_image = i == 0
+        for j in range(len(frames)):
+            bg.alpha = 1.0 if i == j else 0.0
+            cam_data.keyframe_insert(f"background_images[{i}].alpha", frame=first_key + j)
+    action = cam_data.animation_data.action if cam_data.animation_data else None
+    for fcurve in _fcurves(action):
+        if fcurve.data_path.startswith("background_images"):
+            for point in fcurve.keyframe_points:
+                point.interpolation = "CONSTANT"
+
+
+def _fcurves(action) -> list:
+    """An action's F-curves, in Blender 4.2 (``action.fcurves``) and 5.x (layered actions)."""
+    if action is None:
+        return []
+    if hasattr(action, "layers") and len(action.layers):
+        curves = []
+        for layer in action.layers:
+            for strip in layer.strips:
+                for bag in getattr(strip, "channelbags", []):
+                    curves.extend(bag.fcurves)
+        return curves
+    return list(getattr(action, "fcurves", []))
 
 
 def import_capture(capture: str | os.PathLike, python: str, scene: bpy.types.Scene | None = None,

@@ -7,6 +7,7 @@ Blender's own camera model (``world_to_camera_view``) land on the pixels K and p
 
 from __future__ import annotations
 
+import json
 import struct
 import zlib
 from pathlib import Path
@@ -191,3 +192,56 @@ def test_file_import_menu_lists_the_operator():
 
     draw_funcs = getattr(TOPBAR_MT_file_import.draw, "_draw_funcs", [])
     assert any(getattr(f, "__name__", "") == "menu_func_import" for f in draw_funcs)
+
+
+def test_animated_camera_shows_each_frames_image_on_its_frame(capture):
+    assert _run(capture, animated=True, background_images=True) == {"FINISHED"}
+    scene = bpy.context.scene
+    cam = scene.camera
+    backgrounds = cam.data.background_images
+    assert len(backgrounds) == len(EYES)
+    for i in range(len(EYES)):
+        scene.frame_set(scene.frame_start + i)
+        shown = [j for j, bg in enumerate(backgrounds) if bg.alpha > 0.5]
+        assert shown == [i]
+        assert Path(backgrounds[i].image.filepath).name == f"frame-{i:06d}.color.png"
+    scene.frame_set(scene.frame_start, subframe=0.5)  # constant: no cross-fade between keys
+    assert [bg.alpha for bg in backgrounds] == pytest.approx([1.0] + [0.0] * (len(EYES) - 1))
+
+
+def test_transforms_json_file_imports_with_opengl_axes(tmp_path):
+    """A nerfstudio transforms.json given as the file itself (as a drop or the file browser
+    gives it): OpenGL camera axes and pixel-corner principal point, converted by the reader."""
+    root = tmp_path / "ns-scan"
+    (root / "images").mkdir(parents=True)
+    gl = np.diag([1.0, -1.0, -1.0, 1.0])
+    frames = []
+    for i, pose in enumerate(_poses()[:2]):
+        _png(root / "images" / f"frame_{i:05d}.png", W, H)
+        frames.append({"file_path": f"images/frame_{i:05d}.png",
+                       "transform_matrix": (pose @ gl).tolist()})
+    (root / "transforms.json").write_text(json.dumps(
+        {"fl_x": K[0, 0], "fl_y": K[1, 1], "cx": K[0, 2] + 0.5, "cy": K[1, 2] + 0.5,
+         "w": W, "h": H, "frames": frames}))
+    result = bpy.ops.airplanes.import_capture(filepath=str(root / "transforms.json"))
+    assert result == {"FINISHED"}
+    bpy.context.view_layer.update()
+    scene = bpy.context.scene
+    collection = bpy.data.collections["ns-scan"]
+    assert collection["capture_format"] == "nerfstudio"
+    frame_matrix = bpy.data.objects["ns-scan frame"].matrix_world.copy()
+    cams = sorted((o for o in collection.objects if o.type == "CAMERA"), key=lambda o: o.name)
+    assert len(cams) == 2
+    for cam, pose in zip(cams, _poses()):
+        points = _points(pose)
+        np.testing.assert_allclose(_project_blender(scene, cam, frame_matrix, points),
+                                   _project_k(pose, points), atol=0.5)
+
+
+def test_json_captures_can_be_dropped():
+    if not hasattr(bpy.types, "FileHandler"):
+        pytest.skip("FileHandler needs Blender 4.1+")
+    handler = bpy.types.FileHandler.bl_rna_get_subclass_py("AIRPLANES_FH_import_capture")
+    assert handler is not None
+    assert handler.bl_import_operator == "airplanes.import_capture"
+    assert ".json" in handler.bl_file_extensions
