@@ -137,7 +137,7 @@ def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
     render = scene.render
     saved_render = (render.resolution_x, render.resolution_y, render.resolution_percentage,
                     render.pixel_aspect_x, render.pixel_aspect_y)
-    saved_camera = scene.camera
+    saved_camera, saved_frame_end = scene.camera, scene.frame_end
     try:
         collection = bpy.data.collections.new(name)
         created.append((bpy.data.collections, collection))
@@ -206,7 +206,7 @@ def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
         scene.camera = cameras[0]
         return ImportedCameras(collection, frame, cameras, warnings)
     except BaseException:
-        scene.camera = saved_camera
+        scene.camera, scene.frame_end = saved_camera, saved_frame_end
         (render.resolution_x, render.resolution_y, render.resolution_percentage,
          render.pixel_aspect_x, render.pixel_aspect_y) = saved_render
         for blocks, block in reversed(created):  # objects before their data
@@ -221,10 +221,14 @@ def _background_sequence(cam_data: bpy.types.Camera, frames: list, first_key: in
     on its own frame only, with constant interpolation."""
     for f in frames:
         _background(cam_data, f["color_path"], created)
+    n = len(frames)
     for i, bg in enumerate(cam_data.background_images):
-        for j in range(len(frames)):
-            bg.alpha = 1.0 if i == j else 0.0
-            cam_data.keyframe_insert(f"background_images[{i}].alpha", frame=first_key + j)
+        # Keys 0, 1, 0 around its own frame (three per image, not one per frame): with constant
+        # interpolation and extrapolation it shows on frame i only.
+        for j in (i - 1, i, i + 1):
+            if 0 <= j < n:
+                bg.alpha = 1.0 if j == i else 0.0
+                cam_data.keyframe_insert(f"background_images[{i}].alpha", frame=first_key + j)
     action = cam_data.animation_data.action if cam_data.animation_data else None
     for fcurve in _fcurves(action):
         if fcurve.data_path.startswith("background_images"):
