@@ -37,6 +37,9 @@ class ReconstructionConfig:
     # Per-scene MLP, offline schedule (core/embedding_mlp.py): iterations x keyframes per step.
     mlp_iterations: int = 100
     mlp_frames: int = 16
+    # Embedding grouping (NOTES.md: r_e 0.5, merge below 0.2).
+    embedding_radius: float = 0.5
+    merge_embedding_distance: float = 0.2
     # Harmonic encoding frequencies: the paper uses 24; 12 was better on the val split (README).
     mlp_frequencies: int = 12
     # World up axis for plane kinds and Z-up alignment: "auto" or one of +x -x +y -y +z -z.

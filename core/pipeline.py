@@ -75,7 +75,7 @@ def load_keyframe_depth(capture: Capture, config: ReconstructionConfig, progress
 def reconstruct(capture_path: str | Path, out_dir: str | Path, config: ReconstructionConfig,
                 progress: Progress) -> dict:
     """Run the whole offline pipeline and write the result folder atomically; return a summary."""
-    from .grouping import GroupingParams, group_planes
+    from .grouping import group_planes
     from .meshing import extract_mesh
     from .planarize import planarize
 
@@ -119,7 +119,7 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         progress.stage("grouping", f"finding planes ({config.method})")
         labels = group_planes(mesh.vertices, mesh.normals, mesh.edges,
                               method="geometry" if embeddings is None else "embedding",
-                              embeddings=embeddings, params=GroupingParams(seed=config.seed),
+                              embeddings=embeddings, params=grouping_params(config),
                               progress=progress.update, device=device)
 
         progress.stage("planarize", "planarizing")
@@ -133,6 +133,13 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         writer.commit()
     progress.done(str(out_dir), summary)
     return summary
+
+
+def grouping_params(config: ReconstructionConfig):
+    from .grouping import GroupingParams
+
+    return GroupingParams(seed=config.seed, embedding_threshold=config.embedding_radius,
+                          merge_embedding_distance=config.merge_embedding_distance)
 
 
 def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, features, progress):

@@ -58,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-scene embedding MLP: keyframes drawn per step")
     p.add_argument("--mlp-frequencies", type=int, default=d.mlp_frequencies,
                    help="per-scene embedding MLP: harmonic encoding frequencies")
+    p.add_argument("--embedding-radius", type=float, default=d.embedding_radius,
+                   help="RANSAC inlier radius in embedding space (AirPlanes methods)")
+    p.add_argument("--merge-embedding-distance", type=float, default=d.merge_embedding_distance,
+                   help="planes whose median embeddings are closer than this are merged")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
     return p
@@ -71,7 +75,8 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         keyframe_translation=args.keyframe_translation, keyframe_rotation_deg=args.keyframe_rotation,
         memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up,
         mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames,
-        mlp_frequencies=args.mlp_frequencies, device=args.device)
+        mlp_frequencies=args.mlp_frequencies, embedding_radius=args.embedding_radius,
+        merge_embedding_distance=args.merge_embedding_distance, device=args.device)
 
 
 def main(argv: list[str]) -> int:
