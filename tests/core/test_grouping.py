@@ -11,6 +11,7 @@ from core.grouping import (GroupingParams, VertexSet, count_inliers, drop_small_
                            propagate_labels, relabel_compact, sequential_ransac,
                            split_connected_components)
 from core.planarize import fit_planes
+from tests.meshes import grid
 
 # ~4 cm grids. At exactly 4 cm the row of welded corner vertices along a 4 m edge (normals at 45
 # degrees) holds 100 vertices and is, correctly, a (useless) plane of its own; 4.5 cm keeps these
@@ -26,13 +27,7 @@ def rect(origin, u, v, normal, spacing=SPACING):
         u, v = v, u
     nu = max(2, int(round(np.linalg.norm(u) / spacing)) + 1)
     nv = max(2, int(round(np.linalg.norm(v) / spacing)) + 1)
-    a, b = np.meshgrid(np.linspace(0, 1, nu), np.linspace(0, 1, nv), indexing="ij")
-    verts = origin + a.reshape(-1, 1) * u + b.reshape(-1, 1) * v
-    idx = np.arange(nu * nv).reshape(nu, nv)
-    q00, q10, q01, q11 = idx[:-1, :-1], idx[1:, :-1], idx[:-1, 1:], idx[1:, 1:]
-    faces = np.concatenate([np.stack([q00, q10, q11], -1).reshape(-1, 3),
-                            np.stack([q00, q11, q01], -1).reshape(-1, 3)])
-    return verts, faces
+    return grid(origin, u, v, nu, nv)
 
 
 def box_sides(lo, hi, spacing=SPACING, bottom=False):

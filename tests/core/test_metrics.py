@@ -23,17 +23,12 @@ from core.evaluate.segmentation import (
 )
 from core.evaluate.visibility import visible_in_frames
 from core.plyio import write_ply
+from tests.meshes import grid as vertex_grid
 
 
 def grid(origin, e1, e2, n1: int, n2: int):
     """A rectangle origin + [0,1] e1 + [0,1] e2 as an (n1+1) x (n2+1) vertex triangle grid."""
-    origin, e1, e2 = (np.asarray(x, float) for x in (origin, e1, e2))
-    a, b = np.meshgrid(np.linspace(0, 1, n1 + 1), np.linspace(0, 1, n2 + 1), indexing="ij")
-    vertices = origin + a.reshape(-1, 1) * e1 + b.reshape(-1, 1) * e2
-    idx = np.arange((n1 + 1) * (n2 + 1)).reshape(n1 + 1, n2 + 1)
-    q = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 4)
-    faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
-    return vertices, faces
+    return vertex_grid(origin, e1, e2, n1 + 1, n2 + 1)
 
 
 def merge(*parts):
