@@ -30,6 +30,9 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
         box = col.box()
         box.label(text="Parameters", icon="PREFERENCES")
         box.prop(settings, "method")
+        row = box.row(align=True)
+        row.prop(settings, "up_axis")
+        row.prop(settings, "scale")
         if settings.method != "geometry":
             box.prop(settings, "cues")
             if settings.cues == "learned":

@@ -25,6 +25,11 @@ CUE_ITEMS = [
     ("oracle", "Ground Truth", "Instance masks of a synthetic scene (gt/instances), for testing"),
 ]
 
+UP_ITEMS = [(a, a if a != "auto" else "Auto", d) for a, d in [
+    ("auto", "From the cameras and the floor"), ("+z", "Capture's +Z is up"),
+    ("-z", "Capture's -Z is up"), ("+y", "Capture's +Y is up"), ("-y", "Capture's -Y is up (OpenCV)"),
+    ("+x", "Capture's +X is up"), ("-x", "Capture's -X is up")]]
+
 STATUS_ITEMS = [
     ("IDLE", "Idle", "No reconstruction has run yet"),
     ("RUNNING", "Running", "The worker is running"),
@@ -46,6 +51,12 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
                                    description="How planes are found")
     cues: bpy.props.EnumProperty(name="Plane Cues", items=CUE_ITEMS, default="default",
                                  description="Where the AirPlanes method's 2-D plane cues come from")
+    up_axis: bpy.props.EnumProperty(name="Up Axis", items=UP_ITEMS, default="auto",
+                                    description="Which capture axis points up (for plane kinds "
+                                                "and standing the room Z-up)")
+    scale: bpy.props.FloatProperty(
+        name="Scale", default=1.0, min=1e-6, soft_min=0.01, soft_max=100.0,
+        description="Metres per capture unit; 1 for captures with metric poses or depth")
     weights: bpy.props.StringProperty(
         name="Weights", subtype="FILE_PATH",
         description="Cue-network weights file (loaded safely, tensors only) for Learned cues")
@@ -81,7 +92,7 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
             method=self.method, cues=self.cues, weights=bpy.path.abspath(self.weights) if self.weights else "",
             voxel_size=self.voxel_size, max_depth=self.max_depth,
             max_keyframes=self.max_keyframes, min_translation=self.keyframe_translation,
-            min_rotation_deg=self.keyframe_rotation)
+            min_rotation_deg=self.keyframe_rotation, up=self.up_axis, scale=self.scale)
 
 
 def settings(context: bpy.types.Context | None = None) -> AirPlanesSettings:

@@ -70,6 +70,8 @@ class ReconstructParams:
     max_keyframes: int = 0
     min_translation: float = 0.10
     min_rotation_deg: float = 10.0
+    up: str = "auto"
+    scale: float = 1.0
 
 
 def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.PathLike,
@@ -80,7 +82,8 @@ def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.P
             "--voxel-size", f"{params.voxel_size:g}",
             "--max-depth", f"{params.max_depth:g}",
             "--keyframe-translation", f"{params.min_translation:g}",
-            "--keyframe-rotation", f"{params.min_rotation_deg:g}"]
+            "--keyframe-rotation", f"{params.min_rotation_deg:g}",
+            "--up", params.up, "--scale", f"{params.scale:g}"]
     if params.method != "geometry":
         argv += ["--cues", params.cues]
         if params.weights:

@@ -51,6 +51,21 @@ class Capture:
         """(N, 4, 4) camera-to-world matrices."""
         return np.stack([f.cam_to_world for f in self.frames]) if self.frames else np.zeros((0, 4, 4))
 
+    def scaled(self, scale: float) -> "Capture":
+        """The same capture with world units multiplied by ``scale`` (e.g. COLMAP units to
+        metres): camera positions and depth values scale, rotations and intrinsics do not."""
+        if scale == 1.0:
+            return self
+        if not (np.isfinite(scale) and scale > 0):
+            raise CaptureError(f"scale must be a positive number, got {scale}")
+        frames = []
+        for f in self.frames:
+            pose = f.cam_to_world.copy()
+            pose[:3, 3] *= scale
+            frames.append(replace(f, cam_to_world=pose))
+        return replace(self, frames=frames, depth_scale=self.depth_scale * scale,
+                       metadata={**self.metadata, "scale_applied": scale})
+
     def subset(self, indices: list[int]) -> "Capture":
         return replace(self, frames=[self.frames[i] for i in indices])
 

@@ -44,6 +44,8 @@ class ReconstructionConfig:
     mlp_frequencies: int = 12
     # World up axis for plane kinds and Z-up alignment: "auto" or one of +x -x +y -y +z -z.
     up: str = "auto"
+    # Metres per capture unit (COLMAP and NeRF captures without depth have an arbitrary scale).
+    scale: float = 1.0
     device: str = "auto"
 
     def to_dict(self) -> dict:

@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="RANSAC inlier radius in embedding space (AirPlanes methods)")
     p.add_argument("--merge-embedding-distance", type=float, default=d.merge_embedding_distance,
                    help="planes whose median embeddings are closer than this are merged")
+    p.add_argument("--scale", type=float, default=d.scale,
+                   help="metres per capture unit (for captures whose poses are not metric)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
     return p
@@ -73,7 +75,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         voxel_size=args.voxel_size, max_depth=args.max_depth,
         max_width=args.max_width, max_keyframes=args.max_keyframes,
         keyframe_translation=args.keyframe_translation, keyframe_rotation_deg=args.keyframe_rotation,
-        memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up,
+        memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up, scale=args.scale,
         mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames,
         mlp_frequencies=args.mlp_frequencies, embedding_radius=args.embedding_radius,
         merge_embedding_distance=args.merge_embedding_distance, device=args.device)

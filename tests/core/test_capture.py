@@ -118,3 +118,13 @@ def test_keyframes_by_motion():
     rot[1, :3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
     rot[2] = rot[1]
     assert select_keyframes(rot) == [0, 1]
+
+
+def test_scaled_capture_scales_positions_and_depth(box_room_capture):
+    cap = read_capture(box_room_capture)
+    half = cap.scaled(0.5)
+    assert np.allclose(half.poses()[:, :3, 3], 0.5 * cap.poses()[:, :3, 3])
+    assert np.allclose(half.poses()[:, :3, :3], cap.poses()[:, :3, :3])
+    assert np.allclose(load_depth(half, half.frames[0]), 0.5 * load_depth(cap, cap.frames[0]))
+    with pytest.raises(CaptureError, match="positive"):
+        cap.scaled(-1.0)
