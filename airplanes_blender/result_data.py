@@ -54,6 +54,7 @@ class ResultData:
     planes: list[PlaneRecord]
     # 4x4 rotation taking the capture's up axis to Blender's +Z, when the worker estimated one.
     z_up_alignment: np.ndarray | None = None
+    capture_path: str = ""  # the capture the worker read (planes.json "capture")
 
 
 def _floats(value: object, n: int, where: str) -> tuple[float, ...]:
@@ -181,4 +182,5 @@ def read_result(directory: str | os.PathLike) -> ResultData:
         align = np.asarray([_floats(row, 4, f"{directory / PLANES_JSON}: z_up_alignment")
                             for row in (align if isinstance(align, list) and len(align) == 4
                                         else [None] * 4)])
-    return ResultData(directory, name or "AirPlanes", str(doc.get("method") or ""), planes, align)
+    return ResultData(directory, name or "AirPlanes", str(doc.get("method") or ""), planes, align,
+                      capture)

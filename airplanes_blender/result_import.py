@@ -96,12 +96,30 @@ def _new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
     return obj
 
 
+def _imported_capture_frame(capture: str) -> bpy.types.Object | None:
+    """The frame empty of this capture's imported cameras (File > Import > Posed Capture), so
+    that planes and cameras share one world frame whatever up vector each estimated."""
+    if not capture:
+        return None
+    target = os.path.realpath(capture)
+    for collection in bpy.data.collections:
+        root = collection.get("airplanes_capture")
+        if root and os.path.realpath(str(root)) == target:
+            for obj in collection.objects:
+                if obj.type == "EMPTY" and obj.name.endswith(" frame"):
+                    return obj
+    return None
+
+
 def _capture_frame(data: ResultData, collection: bpy.types.Collection, created: list
                    ) -> bpy.types.Object | None:
     """An empty holding the capture's Z-up alignment; the planes are its children.
 
     Mesh data and custom properties stay in the capture's own coordinates (what planes.json
     says); the empty's transform stands the room upright in Blender, and moving it moves all."""
+    cameras_frame = _imported_capture_frame(data.capture_path)
+    if cameras_frame is not None:
+        return cameras_frame
     if data.z_up_alignment is None:
         return None
     frame = bpy.data.objects.new(f"{data.capture_name} frame", None)

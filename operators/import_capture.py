@@ -56,6 +56,8 @@ class AIRPLANES_OT_import_capture(bpy.types.Operator):
             return {"CANCELLED"}
         for line in imported.warnings:
             self.report({"WARNING"}, line)
+        # Reconstruct runs on the capture just imported; its planes join these cameras' frame.
+        context.scene.airplanes.capture_path = capture
         self.report({"INFO"}, f"Imported {len(imported.cameras)} camera(s) into "
                               f"'{imported.collection.name}'")
         return {"FINISHED"}

@@ -172,3 +172,21 @@ def test_headless_script_writes_blend_and_png(capture, worker_python, tmp_path):
     collection = bpy.data.collections[Path(capture).name]
     meshes = [o for o in collection.objects if o.type == "MESH"]
     assert len(meshes) >= 1 and all("plane_id" in o for o in meshes)
+
+
+def test_planes_join_the_imported_capture_cameras(capture, tmp_path):
+    assert bpy.ops.airplanes.import_capture(directory=str(capture)) == {"FINISHED"}
+    settings = bpy.context.scene.airplanes
+    assert settings.capture_path == str(capture)  # Reconstruct runs on the imported capture
+    settings.method, settings.output_dir = "geometry", str(tmp_path / "result")
+    try:
+        assert bpy.ops.airplanes.reconstruct() == {"FINISHED"}
+    except RuntimeError as exc:
+        _skip_if_worker_incomplete(str(exc))
+        raise
+    cameras = [o for o in bpy.data.objects if o.type == "CAMERA"]
+    planes = [o for o in bpy.data.objects if o.type == "MESH"]
+    frames = {o.parent for o in cameras}
+    assert len(cameras) >= 2 and len(frames) == 1 and planes
+    assert all(o.parent in frames for o in planes)  # one world frame for cameras and planes
+    assert len([o for o in bpy.data.objects if o.type == "EMPTY"]) == 1
