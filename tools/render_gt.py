@@ -1,6 +1,7 @@
 """Render a synthetic scene's ground-truth planes, coloured by plane, the way results are rendered.
 
     .venv/bin/python tools/render_gt.py SCENE --png OUT.png [--blend OUT.blend]
+    .venv/bin/python tools/render_gt.py RESULT_DIR --result --png OUT.png   (a worker's result)
 
 The GT planar mesh (``gt/planes_mesh.ply``, plane_id >= 0) and ``gt/planes.json`` are turned into
 a result folder in a temporary directory and imported with ``airplanes.import_result``; the
@@ -48,6 +49,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--png", type=Path, required=True)
     p.add_argument("--blend", type=Path)
     p.add_argument("--samples", type=int, default=16)
+    p.add_argument("--result", action="store_true", help="the folder is a worker result, not a scene")
     args = p.parse_args(argv)
     import bpy
     from headless import ensure_extension
@@ -56,12 +58,13 @@ def main(argv: list[str]) -> int:
     render = __import__(f"{package.__name__}.airplanes_blender.render", fromlist=["render_png"])
     bpy.ops.wm.read_homefile(use_empty=True)
     with tempfile.TemporaryDirectory(prefix="airplanes-gt-") as tmp:
-        bpy.ops.airplanes.import_result(directory=str(gt_as_result(args.scene, Path(tmp))))
+        folder = args.scene if args.result else gt_as_result(args.scene, Path(tmp))
+        bpy.ops.airplanes.import_result(directory=str(folder))
     objects = [o for o in bpy.context.scene.objects if o.type == "MESH"]
     render.render_png(bpy.context.scene, objects, args.png, samples=args.samples)
     if args.blend:
         bpy.ops.wm.save_as_mainfile(filepath=str(args.blend))
-    print(f"{len(objects)} GT planes -> {args.png}")
+    print(f"{len(objects)} planes -> {args.png}")
     return 0
 
 
