@@ -43,6 +43,21 @@ def up_direction(objects: list[bpy.types.Object], centre: Vector) -> Vector:
     return Vector((0.0, 0.0, 1.0))
 
 
+def viewing_side(objects: list[bpy.types.Object], up: Vector) -> Vector:
+    """Horizontal direction to look from: where the walls face (the room's open, seen side),
+    from their area-weighted normals; any horizontal direction when there are no walls."""
+    total = Vector((0.0, 0.0, 0.0))
+    for obj in objects:
+        if "normal" in obj:
+            n, _ = world_plane(obj)
+            horizontal = n - up * n.dot(up)
+            if horizontal.length > 0.9:  # a wall
+                total += horizontal * float(obj.get("area", 1.0))
+    if total.length < 1e-6:
+        return up.orthogonal().normalized()
+    return total.normalized()
+
+
 def _look_at(location: Vector, target: Vector, up: Vector) -> Matrix:
     back = (location - target).normalized()  # the camera looks along its -Z
     right = up.cross(back).normalized()
@@ -66,7 +81,7 @@ def frame_planes(scene: bpy.types.Scene, objects: list[bpy.types.Object],
     """Add (or replace) a camera that frames ``objects`` and a sun; make the camera active."""
     centre, radius = _bounds(objects)
     up = up_direction(objects, centre)
-    side = up.orthogonal().normalized()
+    side = viewing_side(objects, up)
     elev = math.radians(elevation_deg)
     direction = (side * math.cos(elev) + up * math.sin(elev)).normalized()
 
@@ -94,14 +109,19 @@ def frame_planes(scene: bpy.types.Scene, objects: list[bpy.types.Object],
 
 
 def occluders(objects: list[bpy.types.Object], camera: bpy.types.Object) -> list[bpy.types.Object]:
-    """Planes whose plane separates the camera from the scene's centre (they would hide it)."""
+    """Planes whose plane separates the camera from the scene's centre (they would hide it).
+
+    Upward-facing planes (floors, table tops) are never hidden: the camera looks down on them."""
     centre, _ = _bounds(objects)
+    up = up_direction(objects, centre)
     eye = camera.matrix_world.translation
     hidden = []
     for obj in objects:
         if "normal" not in obj:
             continue
         n, d = world_plane(obj)
+        if n.dot(up) > 0.7:  # plane normals face free space: this one is seen from above
+            continue
         if (n.dot(eye) + d) * (n.dot(centre) + d) < 0:
             hidden.append(obj)
     return hidden if len(hidden) < len(objects) else []

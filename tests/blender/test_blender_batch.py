@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 
 import bpy
+from mathutils import Vector
 
 
 def _png_size(path) -> tuple[int, int]:
@@ -44,3 +45,10 @@ def test_camera_sees_the_room_from_above_its_floor(ext, room_result):
     # between the camera and the middle of the scene.
     hidden = {o.name for o in render.occluders(objects, camera)}
     assert "Floor" not in hidden
+    assert all(o["normal"][2] <= 0.7 for o in objects if o.name in hidden)  # none faces up
+    # The camera looks from the side the walls face (the room's open side).
+    side = render.viewing_side(objects, Vector((0.0, 0.0, 1.0)))
+    for o in objects:
+        n, _ = render.world_plane(o)
+        if abs(n.z) < 0.1:
+            assert n.dot(side) > 0
