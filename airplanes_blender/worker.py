@@ -23,6 +23,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..core.config import ReconstructionConfig
+
 ENV_PYTHON = "AIRPLANES_PYTHON"
 
 
@@ -58,20 +60,24 @@ def resolve_python(configured: str = "") -> tuple[str, str]:
     return sys.executable, "Blender's Python"
 
 
+# The worker's own defaults (core/config.py, numpy-only imports), so the UI never restates them.
+_D = ReconstructionConfig()
+
+
 @dataclass(frozen=True)
 class ReconstructParams:
     """The worker options the UI exposes; ``max_keyframes`` 0 means no limit."""
 
-    method: str = "airplanes"
-    cues: str = "default"
+    method: str = _D.method
+    cues: str = _D.cues
     weights: str = ""
-    voxel_size: float = 0.04
-    max_depth: float = 3.0
+    voxel_size: float = _D.voxel_size
+    max_depth: float = _D.max_depth
     max_keyframes: int = 0
-    min_translation: float = 0.10
-    min_rotation_deg: float = 10.0
-    up: str = "auto"
-    scale: float = 1.0
+    min_translation: float = _D.keyframe_translation
+    min_rotation_deg: float = _D.keyframe_rotation_deg
+    up: str = _D.up
+    scale: float = _D.scale
 
 
 def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.PathLike,
