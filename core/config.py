@@ -47,6 +47,14 @@ class ReconstructionConfig:
     # Metres per capture unit (COLMAP and NeRF captures without depth have an arbitrary scale).
     scale: float = 1.0
     device: str = "auto"
+    # Online mode (core/online): planes every ``online_every`` keyframes by mean-shift
+    # (NOTES.md step 6); ``follow`` waits for new frames until ``idle_timeout`` s pass without one.
+    online: bool = False
+    online_every: int = 5
+    follow: bool = False
+    idle_timeout: float = 10.0
+    meanshift_bandwidth: float = 0.25
+    online_mlp_frames: int | None = None  # frames per MLP iteration; None: the paper's 50
 
     def to_dict(self) -> dict:
         return asdict(self)

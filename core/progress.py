@@ -4,6 +4,11 @@
 - ``{"type": "done", "out": str, "summary": {...}}`` once the results are in place;
 - ``{"type": "error", "stage": str, "message": str}`` as the last line of a failed run (exit code 1).
 
+Online runs (``--online``) also write intermediate result folders; each is announced by a
+progress line with one more key, ``"partial": {"out": str, "keyframes": int, "planes": int}``
+(the folder, complete and in the final format, and how many keyframes it holds). Clients that do
+not know the key see an ordinary progress line.
+
 ``progress`` is the overall fraction of the job. Anything else the worker prints goes to stderr.
 """
 
@@ -29,6 +34,7 @@ class Progress:
     extra: dict = field(default_factory=dict)  # finer timings a stage reports (for report.json)
     _stage: str = ""
     _t0: float = 0.0
+    _overall: float = 0.0  # the last reported overall fraction
 
     def _emit(self, obj: dict) -> None:
         if self.stream is not None:
@@ -55,6 +61,7 @@ class Progress:
         total = sum(self.weights.values()) or 1.0
         share = self.weights.get(self._stage, 0.0) / total
         overall = min(1.0, self._base(self._stage) + share * max(0.0, min(1.0, fraction)))
+        self._overall = round(overall, 4)
         self._emit({"type": "progress", "stage": self._stage, "progress": round(overall, 4),
                     "message": message or self._stage})
 
@@ -71,6 +78,12 @@ class Progress:
     def done(self, out: str, summary: dict) -> None:
         self.end()
         self._emit({"type": "done", "out": out, "summary": summary})
+
+    def partial(self, out: str, keyframes: int, planes: int) -> None:
+        """Announce an intermediate result folder ``out`` (online mode)."""
+        self._emit({"type": "progress", "stage": self._stage, "progress": self._overall,
+                    "message": f"partial result: {planes} planes after {keyframes} keyframes",
+                    "partial": {"out": out, "keyframes": keyframes, "planes": planes}})
 
     def error(self, message: str) -> None:
         self._emit({"type": "error", "stage": self._stage, "message": message})

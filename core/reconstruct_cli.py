@@ -66,6 +66,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="metres per capture unit (for captures whose poses are not metric)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
+    online = p.add_argument_group("online mode (core/online)")
+    online.add_argument("--online", action="store_true",
+                        help="incremental: keyframes in order, planes by mean-shift, a partial "
+                             "result every --online-every keyframes (method airplanes only)")
+    online.add_argument("--online-every", type=int, default=d.online_every, metavar="K",
+                        help="update the planes and write a partial result every K keyframes")
+    online.add_argument("--follow", action="store_true",
+                        help="with --online: wait for new frames in the capture folder")
+    online.add_argument("--idle-timeout", type=float, default=d.idle_timeout,
+                        help="with --follow: stop after this many seconds without a new frame")
+    online.add_argument("--meanshift-bandwidth", type=float, default=d.meanshift_bandwidth)
+    online.add_argument("--online-mlp-frames", type=int, default=None,
+                        help="frames per MLP iteration (default: the paper's schedule, up to 50)")
     return p
 
 
@@ -78,16 +91,25 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up, scale=args.scale,
         mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames,
         mlp_frequencies=args.mlp_frequencies, embedding_radius=args.embedding_radius,
-        merge_embedding_distance=args.merge_embedding_distance, device=args.device)
+        merge_embedding_distance=args.merge_embedding_distance, device=args.device,
+        online=args.online, online_every=args.online_every, follow=args.follow,
+        idle_timeout=args.idle_timeout, meanshift_bandwidth=args.meanshift_bandwidth,
+        online_mlp_frames=args.online_mlp_frames)
 
 
 def main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if (args.online and args.method != "airplanes") or (args.follow and not args.online):
+        parser.error("--online needs --method airplanes, and --follow needs --online")
     config = config_from_args(args)
-    progress = Progress(weights=_weights())
+    progress = Progress(weights=_weights(config.online))
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        from .pipeline import reconstruct
+        if config.online:
+            from .online.pipeline import reconstruct_online as reconstruct
+        else:
+            from .pipeline import reconstruct
 
         reconstruct(args.capture, args.out, config, progress)
         return 0
@@ -107,7 +129,10 @@ def main(argv: list[str]) -> int:
         return 1
 
 
-def _weights() -> dict[str, float]:
-    from .pipeline import STAGE_WEIGHTS
+def _weights(online: bool = False) -> dict[str, float]:
+    if online:
+        from .online.pipeline import STAGE_WEIGHTS
+    else:
+        from .pipeline import STAGE_WEIGHTS
 
     return STAGE_WEIGHTS

@@ -667,3 +667,31 @@ def fuse_tsdf(depths, Ks, poses, params: TSDFParams | None = None, features=None
         if single:
             torch.set_num_threads(threads)
     return volume
+
+
+def grow_volume(volume: TSDFVolume, lo, hi, params: TSDFParams) -> TSDFVolume:
+    """A volume covering ``volume``'s box and the world box ``lo``..``hi``, holding its voxels.
+
+    For online fusion, where the bounds are not known in advance. The origin moves by whole
+    blocks, so every old block is copied unchanged into its place in the new block storage (one
+    ``index_copy_``); the memory budget is checked first (MemoryBudgetError). Returns ``volume``
+    itself when it already covers the box.
+    """
+    bv, v = volume.block_voxels, volume.voxel_size
+    old_nb = np.asarray(volume.dims) // bv
+    # Whole blocks to add below the old origin, and the new extent in blocks.
+    below = np.maximum(0, np.ceil((volume.origin - np.asarray(lo, np.float64)) / (v * bv))).astype(np.int64)
+    top = np.ceil((np.asarray(hi, np.float64) - volume.origin) / (v * bv) + 1e-9).astype(np.int64)
+    new_nb = below + np.maximum(old_nb, top)
+    if not below.any() and (new_nb == old_nb).all():
+        return volume
+    grown = TSDFVolume.allocate(volume.origin - below * v * bv, tuple(int(n) * bv for n in new_nb),
+                                params, n_features=volume.n_features, device=volume.device)
+    b = torch.arange(int(np.prod(old_nb)), device=volume.device)
+    nby, nbz = int(old_nb[1]), int(old_nb[2])
+    ijk = torch.stack([b // (nby * nbz), (b // nbz) % nby, b % nbz], 1) + torch.as_tensor(
+        below, device=volume.device)
+    dest = (ijk[:, 0] * int(new_nb[1]) + ijk[:, 1]) * int(new_nb[2]) + ijk[:, 2]
+    grown.store.index_copy_(0, dest, volume.store)
+    grown.frames_integrated = volume.frames_integrated
+    return grown

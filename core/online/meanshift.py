@@ -1,0 +1,106 @@
+"""Mean-shift clustering of per-vertex embeddings (NOTES.md step 6: bandwidth 0.25), in torch.
+
+Flat kernel (the mean of the points within ``bandwidth``), as in scikit-learn's MeanShift, made
+cheap enough to run every few keyframes:
+
+1. **Support**: the points are binned on a grid of ``bandwidth * support_cell`` cells; each
+   occupied cell becomes one weighted point at the mean of its members (embeddings of one plane
+   are compact, so 50k vertices become a few thousand cells). Shifts are weighted means over
+   these cells: at most ``support_cell * sqrt(3) / 2`` bandwidths from the exact flat kernel.
+2. **Seeds**: the means of the occupied ``bandwidth``-cells (scikit-learn's ``bin_seeding``) with
+   at least ``min_bin`` points; the ``max_seeds`` most populated when there are more.
+3. **Shift**: all seeds at once, ``(S, C)`` distance matrices, until no seed moves more than
+   ``tol * bandwidth`` or after ``iterations``.
+4. **Modes**: converged seeds in order of how many points their window holds; a seed within
+   ``bandwidth`` of a stronger kept mode is dropped (the only Python loop, over seeds: hundreds).
+5. **Assign**: every point to its nearest mode (chunked ``torch.cdist``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class MeanShiftParams:
+    bandwidth: float = 0.25  # NOTES.md step 6
+    support_cell: float = 0.25  # support cell edge, in bandwidths
+    min_bin: int = 5  # seed bins with fewer points are not seeds
+    max_seeds: int = 512
+    iterations: int = 30
+    tol: float = 1e-3  # in bandwidths
+
+
+def _bin_means(x: torch.Tensor, cell: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean (B, C) and count (B,) of the points in each occupied grid cell of edge ``cell``."""
+    q = torch.floor(x / cell).to(torch.int64)
+    q -= q.min(0).values
+    span = q.max(0).values + 1
+    key = torch.zeros(len(x), dtype=torch.int64)
+    for c in range(x.shape[1]):  # over embedding channels (3), not points
+        key = key * span[c] + q[:, c]
+    _, inv, counts = torch.unique(key, return_inverse=True, return_counts=True)
+    sums = torch.zeros((len(counts), x.shape[1]), dtype=x.dtype).index_add_(0, inv, x)
+    return sums / counts[:, None].to(x.dtype), counts
+
+
+def _shift(seeds: torch.Tensor, support: torch.Tensor, weight: torch.Tensor, bandwidth: float,
+           iterations: int, tol: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flat-kernel mean-shift of ``seeds``; returns the modes and their window weights."""
+    for _ in range(iterations):
+        inside = (torch.cdist(seeds, support) < bandwidth).to(support.dtype) * weight
+        mass = inside.sum(1)
+        new = torch.where(mass[:, None] > 0, inside @ support / mass.clamp(min=1e-12)[:, None], seeds)
+        moved = float((new - seeds).norm(dim=1).max())
+        seeds = new
+        if moved < tol * bandwidth:
+            break
+    mass = ((torch.cdist(seeds, support) < bandwidth).to(support.dtype) * weight).sum(1)
+    return seeds, mass
+
+
+def _suppress(modes: torch.Tensor, mass: torch.Tensor, bandwidth: float) -> torch.Tensor:
+    """Modes kept after dropping those within ``bandwidth`` of a stronger kept one."""
+    order = torch.argsort(-mass, stable=True)
+    modes = modes[order]
+    near = (torch.cdist(modes, modes) < bandwidth).numpy()
+    keep = np.ones(len(modes), dtype=bool)
+    for i in range(len(modes)):  # over seeds (<= max_seeds), in order of strength
+        if keep[i]:
+            near_i = near[i].copy()
+            near_i[: i + 1] = False
+            keep &= ~near_i
+    return modes[torch.from_numpy(keep)]
+
+
+def nearest(points: torch.Tensor, centres: torch.Tensor, chunk: int = 65536) -> torch.Tensor:
+    """Index (N,) of the nearest of ``centres`` (M, C) for each of ``points`` (N, C)."""
+    out = torch.empty(len(points), dtype=torch.int64)
+    for s in range(0, len(points), chunk):
+        out[s:s + chunk] = torch.cdist(points[s:s + chunk], centres).argmin(1)
+    return out
+
+
+def mean_shift(embeddings, params: MeanShiftParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Cluster ``embeddings`` (N, C): ``(labels (N,) int64 0..M-1, modes (M, C) float32)``.
+
+    Modes are numbered by window weight (0 = the densest). Empty input gives no modes.
+    """
+    p = params or MeanShiftParams()
+    x = torch.as_tensor(np.asarray(embeddings, np.float32)).reshape(len(embeddings), -1)
+    if len(x) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, x.shape[1]), np.float32)
+    with torch.inference_mode():
+        support, weight = _bin_means(x, p.bandwidth * p.support_cell)
+        seeds, counts = _bin_means(x, p.bandwidth)
+        strong = counts >= min(p.min_bin, int(counts.max()))
+        seeds, counts = seeds[strong], counts[strong]
+        if len(seeds) > p.max_seeds:
+            seeds = seeds[torch.argsort(-counts, stable=True)[: p.max_seeds]]
+        modes, mass = _shift(seeds, support, weight.to(x.dtype), p.bandwidth, p.iterations, p.tol)
+        modes = _suppress(modes, mass, p.bandwidth)
+        labels = nearest(x, modes)
+    return labels.numpy(), modes.numpy()

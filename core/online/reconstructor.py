@@ -1,0 +1,137 @@
+"""The state of one online run: the growing TSDF, the per-scene MLP and the last plane assignment.
+
+Per keyframe (:meth:`OnlineReconstructor.add_keyframe`): depth fused into the TSDF, the
+keyframe's 2-D cues computed, the MLP updated with the paper's online schedule (10 iterations,
+``EmbeddingTrainer.step``). Per update (:meth:`OnlineReconstructor.update`, every K keyframes):
+the mesh re-extracted, embeddings evaluated on its vertices, planes by mean-shift with geometry
+(``core.online.planes``), planarized, ids kept stable by Hungarian matching against the last
+update (``core.online.tracking``). Each step's wall time goes into :attr:`timings`.
+
+TSDF bounds: unknown in advance, so the volume grows (``core.tsdf.grow_volume``) when a frame's
+back-projected depth reaches beyond it, by ``grow_margin`` metres more than needed so that a
+moving camera does not grow it on every frame. Mesh extraction is over the whole volume each
+update (``core.meshing.extract_mesh`` crops to the observed surface); it is not incremental.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..airplanes_method import compute_cues, training_samples
+from ..embedding_mlp import EmbeddingTrainer, MLPParams
+from ..errors import EmptyResultError
+from ..meshing import Mesh, extract_mesh
+from ..planarize import PlanarResult, planarize
+from ..tsdf import TSDFParams, TSDFVolume, estimate_bounds, grow_volume
+from .planes import OnlinePlaneParams, online_planes
+from .tracking import correspondence, match_tracks
+
+TIMED = ("read", "fusion", "cues", "mlp", "mesh", "embed", "clustering")
+
+
+@dataclass
+class Update:
+    mesh: Mesh
+    embeddings: np.ndarray  # (V, 3) per mesh vertex
+    labels: np.ndarray  # (V,) 0..P-1 in order of track id, -1 none
+    track_ids: np.ndarray  # (P,) stable id of each plane
+    planar: PlanarResult
+    changed_fraction: float | None  # label stability against the previous update
+
+
+@dataclass
+class OnlineReconstructor:
+    tsdf: TSDFParams
+    mlp: MLPParams
+    planes: OnlinePlaneParams = field(default_factory=OnlinePlaneParams)
+    provider: object = None
+    device: str = "cpu"
+    max_depth: float = 3.0
+    grow_margin: float = 1.0  # metres added around a frame that reaches beyond the volume
+
+    def __post_init__(self):
+        self.volume: TSDFVolume | None = None
+        self.trainer = EmbeddingTrainer(self.mlp)
+        self.keyframes = 0
+        self._points = np.zeros((0, 3), np.float32)  # mesh vertices of the last update
+        self._tracks = np.zeros(0, np.int64)  # their track ids
+        self._next_id = 0
+        self.timings: list[dict] = []  # one dict of seconds per keyframe
+
+    # -- per keyframe ---------------------------------------------------------------------------
+
+    def add_keyframe(self, color, depth, K, pose, read_seconds: float = 0.0) -> dict:
+        """Fuse, compute cues and update the MLP for one keyframe; returns its timings."""
+        t = {"read": read_seconds}
+        t0 = time.perf_counter()
+        self._fuse(depth, K, pose)
+        t1 = time.perf_counter()
+        index = self.keyframes
+        provider = self.provider  # the oracle reads the mask of keyframe ``index``
+        kc = compute_cues([color], [depth], [K], lambda c, d, k, index=None: provider(c, d, k, index=index))
+        t2 = time.perf_counter()
+        (samples,) = training_samples(kc, np.asarray(pose)[None], self.max_depth)
+        self.trainer.add_keyframe(samples.points, samples.embeddings, samples.normals)
+        self.trainer.step(self.mlp.iterations_per_keyframe)
+        t3 = time.perf_counter()
+        t.update(fusion=t1 - t0, cues=t2 - t1, mlp=t3 - t2)
+        self.keyframes += 1
+        self.timings.append(t)
+        return t
+
+    def _fuse(self, depth, K, pose) -> None:
+        p = self.tsdf
+        try:
+            lo, hi = estimate_bounds(np.asarray(depth)[None], np.asarray(K)[None],
+                                     np.asarray(pose)[None], p.max_depth, pad=p.trunc + p.voxel_size)
+        except EmptyResultError:
+            return  # no valid depth in this frame: nothing to fuse
+        if self.volume is None:
+            lo, hi = lo - self.grow_margin, hi + self.grow_margin
+            dims = np.floor((hi - lo) / p.voxel_size).astype(np.int64) + 2
+            self.volume = TSDFVolume.allocate(lo, dims, p, device=self.device)
+        else:
+            end = self.volume.origin + np.asarray(self.volume.dims) * self.volume.voxel_size
+            if (lo < self.volume.origin).any() or (hi > end).any():
+                self.volume = grow_volume(self.volume, np.minimum(lo - self.grow_margin, self.volume.origin),
+                                          np.maximum(hi + self.grow_margin, end), p)
+        self.volume.integrate(depth, K, pose)
+
+    # -- per update -----------------------------------------------------------------------------
+
+    def update(self) -> Update | None:
+        """Planes of everything fused so far, or None while there is no surface yet. Its
+        timings are added to the last keyframe's."""
+        t = self.timings[-1] if self.timings else {}
+        if self.volume is None:
+            return None
+        t0 = time.perf_counter()
+        try:
+            mesh = extract_mesh(self.volume)
+        except EmptyResultError:
+            return None
+        t1 = time.perf_counter()
+        emb = self.trainer.embed(mesh.vertices)
+        t2 = time.perf_counter()
+        labels = online_planes(mesh.vertices, mesh.normals, mesh.edges, emb, self.planes)
+        tracked = match_tracks(self._tracks, correspondence(self._points, mesh.vertices,
+                                                            2 * self.tsdf.voxel_size),
+                               labels, self._next_id)
+        # Planes numbered in order of track id, so a plane keeps its place in planes.json.
+        order = np.argsort(tracked.track_ids, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        labels = np.where(labels >= 0, rank[np.maximum(labels, 0)], -1)
+        track_ids = tracked.track_ids[order]
+        planar = planarize(mesh.vertices, mesh.faces, mesh.normals, labels)
+        t3 = time.perf_counter()
+        had_planes = bool((self._tracks >= 0).any())
+        self._points = mesh.vertices
+        self._tracks = np.where(labels >= 0, track_ids[np.maximum(labels, 0)], -1)
+        self._next_id = tracked.next_id
+        t.update(mesh=t1 - t0, embed=t2 - t1, clustering=t3 - t2)
+        return Update(mesh, emb, labels, track_ids, planar,
+                      tracked.changed_fraction if had_planes else None)
