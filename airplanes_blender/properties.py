@@ -78,6 +78,10 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
     keyframe_rotation: bpy.props.FloatProperty(
         name="Keyframe Angle", default=_D.min_rotation_deg, min=0.0, max=180.0,
         description="Camera rotation, in degrees, that makes a new keyframe")
+    one_mesh: bpy.props.BoolProperty(
+        name="One Mesh", default=False,
+        description=("Import a result as one mesh with a material slot per plane instead of one "
+                     "object per plane (the plane editing tools need one object per plane)"))
 
     # State of the last run, written by airplanes_blender.reconstruction.
     status: bpy.props.EnumProperty(name="Status", items=STATUS_ITEMS, default="IDLE")

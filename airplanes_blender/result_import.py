@@ -1,5 +1,6 @@
 """Building a result in the scene: a new collection named after the capture holding one mesh
-object per plane, each with its own material and the plane's parameters as custom properties.
+object per plane, each with its own material and the plane's parameters as custom properties
+(or, as an option, one mesh object with a material slot per plane, the materials holding them).
 
 All or nothing: if any step fails, every datablock created so far is removed again, so the
 scene is as it was.
@@ -69,6 +70,29 @@ def _add_embedding_colors(mesh: bpy.types.Mesh, rgb: np.ndarray) -> None:
     attr.data.foreach_set("color", np.ascontiguousarray(rgba, np.float32).ravel())
 
 
+def _plane_material(plane: PlaneRecord, created: list) -> bpy.types.Material:
+    material = bpy.data.materials.new(plane_name(plane))
+    created.append((bpy.data.materials, material))
+    set_base_color(material, _rgba(plane))
+    return material
+
+
+def _rgba(plane: PlaneRecord) -> tuple[float, float, float, float]:
+    return (*(plane.color or _fallback_color(plane.id)), 1.0)
+
+
+def _set_plane_properties(block: bpy.types.ID, plane: PlaneRecord) -> None:
+    """The plane's record as custom properties of ``block`` (its object, or with one mesh its
+    material). normal and offset are in the capture frame (planes.json's, the frame empty's
+    space): n . x + offset = 0."""
+    block["plane_id"] = plane.id
+    block["normal"] = list(plane.normal)
+    block["offset"] = plane.offset
+    block["area"] = plane.area
+    block["vertex_count"] = plane.vertex_count
+    block["kind"] = plane.kind
+
+
 def _new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
     name = plane_name(plane)
     mesh = bpy.data.meshes.new(name)
@@ -76,23 +100,45 @@ def _new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
     _fill_mesh(mesh, plane.vertices, plane.faces)
     if plane.embedding_rgb is not None:
         _add_embedding_colors(mesh, plane.embedding_rgb)
-
-    rgba = (*(plane.color or _fallback_color(plane.id)), 1.0)
-    material = bpy.data.materials.new(name)
-    created.append((bpy.data.materials, material))
-    set_base_color(material, rgba)
-    mesh.materials.append(material)
+    mesh.materials.append(_plane_material(plane, created))
 
     obj = bpy.data.objects.new(name, mesh)
     created.append((bpy.data.objects, obj))
     obj.location = plane.centroid
-    obj.color = rgba  # the colour in Solid view's "Object" colour mode too
-    obj["plane_id"] = plane.id
-    obj["normal"] = list(plane.normal)  # world frame: n . x + offset = 0
-    obj["offset"] = plane.offset
-    obj["area"] = plane.area
-    obj["vertex_count"] = plane.vertex_count
-    obj["kind"] = plane.kind
+    obj.color = _rgba(plane)  # the colour in Solid view's "Object" colour mode too
+    _set_plane_properties(obj, plane)
+    return obj
+
+
+PLANE_ID_ATTRIBUTE = "plane_id"
+
+
+def _new_single_mesh_object(data: ResultData, created: list) -> bpy.types.Object:
+    """All planes in one mesh in capture coordinates: a material slot per plane (holding the
+    plane's custom properties), a per-face ``plane_id`` attribute."""
+    planes = data.planes
+    counts = np.array([len(p.vertices) for p in planes])
+    base = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    vertices = np.concatenate([p.vertices + np.asarray(p.centroid, np.float32) for p in planes])
+    faces = np.concatenate([p.faces + b for p, b in zip(planes, base)]).reshape(-1, 3)
+    slot = np.repeat(np.arange(len(planes)), [len(p.faces) for p in planes]).astype(np.int32)
+    name = f"{data.capture_name} planes"
+    mesh = bpy.data.meshes.new(name)
+    created.append((bpy.data.meshes, mesh))
+    _fill_mesh(mesh, vertices, faces)
+    for plane in planes:
+        material = _plane_material(plane, created)
+        _set_plane_properties(material, plane)
+        mesh.materials.append(material)
+    mesh.polygons.foreach_set("material_index", slot)
+    ids = np.array([p.id for p in planes], np.int32)[slot]
+    mesh.attributes.new(PLANE_ID_ATTRIBUTE, "INT", "FACE").data.foreach_set("value", ids)
+    if all(p.embedding_rgb is not None for p in planes):
+        _add_embedding_colors(mesh, np.concatenate([p.embedding_rgb for p in planes]))
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    created.append((bpy.data.objects, obj))
+    obj["airplanes_planes"] = len(planes)
     return obj
 
 
@@ -130,8 +176,11 @@ def _capture_frame(data: ResultData, collection: bpy.types.Collection, created: 
     return frame
 
 
-def build_planes(data: ResultData, scene: bpy.types.Scene) -> ImportedPlanes:
-    """Create the collection and objects for ``data`` in ``scene``; on failure create nothing."""
+def build_planes(data: ResultData, scene: bpy.types.Scene, one_mesh: bool = False
+                 ) -> ImportedPlanes:
+    """Create the collection and objects for ``data`` in ``scene``: one object per plane, or
+    with ``one_mesh`` a single object with a material slot per plane. On failure create
+    nothing."""
     created: list = []
     try:
         collection = bpy.data.collections.new(data.capture_name)
@@ -140,12 +189,11 @@ def build_planes(data: ResultData, scene: bpy.types.Scene) -> ImportedPlanes:
         collection["airplanes_method"] = data.method
         scene.collection.children.link(collection)
         frame = _capture_frame(data, collection, created)
-        objects = []
-        for plane in data.planes:  # one step per plane, not per vertex
-            obj = _new_plane_object(plane, created)
+        objects = ([_new_single_mesh_object(data, created)] if one_mesh
+                   else [_new_plane_object(p, created) for p in data.planes])  # not per vertex
+        for obj in objects:
             collection.objects.link(obj)
             obj.parent = frame
-            objects.append(obj)
         return ImportedPlanes(collection, objects)
     except BaseException:
         for blocks, block in reversed(created):  # objects before their meshes and materials
@@ -153,13 +201,14 @@ def build_planes(data: ResultData, scene: bpy.types.Scene) -> ImportedPlanes:
         raise
 
 
-def import_result(directory: str | os.PathLike, scene: bpy.types.Scene | None = None
-                  ) -> ImportedPlanes:
-    """Read the result folder ``directory`` and build its planes in ``scene``.
+def import_result(directory: str | os.PathLike, scene: bpy.types.Scene | None = None,
+                  one_mesh: bool = False) -> ImportedPlanes:
+    """Read the result folder ``directory`` and build its planes in ``scene`` (one object per
+    plane, or with ``one_mesh`` one mesh with a material slot per plane).
 
     Raises :class:`ResultError` for a malformed folder; the scene is then unchanged.
     """
     data = read_result(directory)
     if not data.planes:
         raise ResultError(f"{directory}: the result has no planes")
-    return build_planes(data, scene or bpy.context.scene)
+    return build_planes(data, scene or bpy.context.scene, one_mesh)

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import bpy
 
+from . import edit_planes
 from .import_capture import AIRPLANES_OT_import_capture, file_handler_class, menu_func_import
 from .import_result import AIRPLANES_OT_import_result
 from .reconstruct import AIRPLANES_OT_cancel, AIRPLANES_OT_reconstruct
 
 _FILE_HANDLER = file_handler_class()
 CLASSES = (AIRPLANES_OT_import_result, AIRPLANES_OT_import_capture, AIRPLANES_OT_reconstruct,
-           AIRPLANES_OT_cancel) + ((_FILE_HANDLER,) if _FILE_HANDLER is not None else ())
+           AIRPLANES_OT_cancel) + edit_planes.CLASSES + (
+               (_FILE_HANDLER,) if _FILE_HANDLER is not None else ())
 
 
 def register() -> None:

@@ -17,18 +17,26 @@ class AIRPLANES_OT_import_result(bpy.types.Operator):
     directory: bpy.props.StringProperty(
         name="Result Folder", subtype="DIR_PATH",
         description="Folder holding planes.json and planar_mesh.ply")
+    one_mesh: bpy.props.BoolProperty(
+        name="One Mesh", default=False,
+        description=("One mesh with a material slot per plane instead of one object per plane "
+                     "(default: the scene's AirPlanes setting)"))
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         if not self.directory:
             self.report({"ERROR"}, "No result folder given")
             return {"CANCELLED"}
+        if not self.properties.is_property_set("one_mesh"):
+            self.one_mesh = context.scene.airplanes.one_mesh
         try:
-            imported = import_result(bpy.path.abspath(self.directory), context.scene)
+            imported = import_result(bpy.path.abspath(self.directory), context.scene,
+                                     self.one_mesh)
         except ResultError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        self.report({"INFO"}, f"Imported {len(imported.objects)} planes into "
-                              f"'{imported.collection.name}'")
+        count = (imported.objects[0]["airplanes_planes"] if self.one_mesh
+                 else len(imported.objects))
+        self.report({"INFO"}, f"Imported {count} planes into '{imported.collection.name}'")
         return {"FINISHED"}
 
     def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:

@@ -1,0 +1,239 @@
+"""Plane editing through ``bpy.ops.airplanes.*`` on imported result folders: geometry checked in
+the capture frame (custom properties) and in world coordinates."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import bpy
+import numpy as np
+import pytest
+
+from tests.meshes import grid
+
+# The frame empty of these results: capture -Y up stood Z-up (+90 degrees about X), moved.
+ALIGN = [[1, 0, 0, 0.5], [0, 0, -1, 0.0], [0, 1, 0, 0.2], [0, 0, 0, 1]]
+
+
+def _rotation(axis: str, degrees: float) -> np.ndarray:
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    return r
+
+
+def _result(tmp_path, write_result, parts, name="result"):
+    """A result folder from ``parts``: dicts with vertices, faces, normal, offset, kind, area."""
+    vertices, faces, plane_id, planes, base = [], [], [], [], 0
+    for pid, part in enumerate(parts):
+        v, f = np.asarray(part["vertices"], float), np.asarray(part["faces"])
+        vertices.append(v)
+        faces.append(f + base)
+        plane_id += [pid] * len(v)
+        base += len(v)
+        planes.append({"id": pid, "normal": list(part["normal"]), "offset": part["offset"],
+                       "centroid": v.mean(axis=0).tolist(), "area": part.get("area", 1.0),
+                       "vertex_count": len(v), "color": [0.5, 0.5, 0.5],
+                       "kind": part.get("kind", "wall")})
+    folder = write_result(tmp_path / name, planes, np.concatenate(vertices),
+                          np.concatenate(faces), plane_id)
+    doc = json.loads((folder / "planes.json").read_text())
+    doc["z_up_alignment"] = ALIGN
+    (folder / "planes.json").write_text(json.dumps(doc))
+    return folder
+
+
+def _wall_half(y0: float, tilt_deg: float, n: int = 6) -> dict:
+    """Half of the wall x = 1 (capture frame), y in [y0, y0 + 1], z in [0, 2], turned by
+    ``tilt_deg`` about z around its own centre."""
+    v, f = grid((1.0, y0, 0.0), (0, 1, 0), (0, 0, 2), n, n)
+    centre = np.array([1.0, y0 + 0.5, 1.0])
+    r = _rotation("z", tilt_deg)
+    v = (v - centre) @ r.T + centre
+    normal = r @ np.array([1.0, 0.0, 0.0])
+    return {"vertices": v, "faces": f, "normal": normal, "offset": -float(normal @ centre),
+            "area": 2.0}
+
+
+def _import(folder) -> list:
+    assert bpy.ops.airplanes.import_result(directory=str(folder)) == {"FINISHED"}
+    return sorted((o for o in bpy.context.scene.objects if "plane_id" in o),
+                  key=lambda o: o["plane_id"])
+
+
+def _select(objects, active=None) -> None:
+    bpy.ops.object.select_all(action="DESELECT")
+    for obj in objects:
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = active or objects[0]
+
+
+def _capture_points(obj) -> np.ndarray:
+    co = np.empty(3 * len(obj.data.vertices), np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    m = np.array(obj.parent.matrix_world.inverted() @ obj.matrix_world)
+    return co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+
+
+def _angle_deg(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return math.degrees(math.acos(min(1.0, abs(a @ b) / np.linalg.norm(a) / np.linalg.norm(b))))
+
+
+def test_merge_two_tilted_halves_gives_the_true_wall(tmp_path, write_result):
+    folder = _result(tmp_path, write_result, [_wall_half(0.0, 3.0), _wall_half(1.0, -3.0)])
+    a, b = _import(folder)
+    assert _angle_deg(a["normal"], (1, 0, 0)) == pytest.approx(3.0, abs=1e-3)
+    _select([a, b], active=a)
+
+    assert bpy.ops.airplanes.merge_planes() == {"FINISHED"}
+    planes = [o for o in bpy.context.scene.objects if "plane_id" in o]
+    assert len(planes) == 1
+    merged = planes[0]
+    assert _angle_deg(merged["normal"], (1, 0, 0)) < 1.0
+    assert merged["vertex_count"] == 72 and len(merged.data.polygons) == 100
+    points = _capture_points(merged)
+    np.testing.assert_allclose(points @ np.asarray(merged["normal"]) + merged["offset"], 0,
+                               atol=1e-5)
+    assert merged["area"] == pytest.approx(4.0, rel=0.01)
+    # In the scene the capture's wall x = 1 is the world plane x = 1.5 (the frame's move).
+    world = np.array([merged.matrix_world @ v.co for v in merged.data.vertices])
+    assert np.abs(world[:, 0] - 1.5).max() < 0.03
+    # The canonical form: the object sits at the centroid, the mesh centred on it.
+    np.testing.assert_allclose(np.asarray(merged.location), points.mean(axis=0), atol=1e-5)
+
+
+def test_merge_needs_two_planes_and_says_so(tmp_path, write_result):
+    a, _b = _import(_result(tmp_path, write_result, [_wall_half(0.0, 3.0),
+                                                      _wall_half(1.0, -3.0)]))
+    _select([a])
+    assert not bpy.ops.airplanes.merge_planes.poll()
+    with pytest.raises(RuntimeError, match="at least two AirPlanes plane"):
+        bpy.ops.airplanes.merge_planes()
+    bpy.ops.object.select_all(action="DESELECT")
+    with pytest.raises(RuntimeError, match="Select one or more AirPlanes plane"):
+        bpy.ops.airplanes.refit_plane()
+
+
+def test_every_edit_is_undoable_and_merge_is_undone(ext, tmp_path, write_result):
+    for cls in ext("operators.edit_planes").CLASSES:
+        assert "UNDO" in cls.bl_options, cls.bl_idname
+    a, b = _import(_result(tmp_path, write_result, [_wall_half(0.0, 3.0),
+                                                     _wall_half(1.0, -3.0)]))
+    names, normal = sorted([a.name, b.name]), list(a["normal"])
+    _select([a, b], active=a)
+    bpy.ops.ed.undo_push(message="before merge")
+    bpy.ops.airplanes.merge_planes()
+    # Background Blender skips the undo push an UNDO operator gets in the UI: do it here.
+    bpy.ops.ed.undo_push(message="Merge Planes")
+    assert len([o for o in bpy.data.objects if "plane_id" in o]) == 1
+    bpy.ops.ed.undo()
+    planes = sorted((o for o in bpy.data.objects if "plane_id" in o), key=lambda o: o.name)
+    assert [o.name for o in planes] == names
+    assert list(bpy.data.objects[names[0]]["normal"]) == pytest.approx(normal)
+
+
+def _patches(count: int) -> dict:
+    """``count`` separate 3x3-vertex patches of the floor z = 0, 2 m apart."""
+    grids = [grid((2.0 * k, 0, 0), (1, 0, 0), (0, 1, 0), 3, 3) for k in range(count)]
+    v = np.concatenate([g[0] for g in grids])
+    f = np.concatenate([g[1] + 9 * k for k, g in enumerate(grids)])
+    return {"vertices": v, "faces": f, "normal": (0, 0, 1), "offset": 0.0, "kind": "floor",
+            "area": float(count)}
+
+
+def test_split_gives_one_plane_per_connected_part(tmp_path, write_result):
+    (floor,) = _import(_result(tmp_path, write_result, [_patches(3)]))
+    _select([floor])
+    assert bpy.ops.airplanes.split_plane() == {"FINISHED"}
+    parts = sorted((o for o in bpy.context.scene.objects if "plane_id" in o),
+                   key=lambda o: o.location.x)
+    assert len(parts) == 3
+    assert sorted(o["plane_id"] for o in parts) == [0, 1, 2]
+    assert len({o.active_material.name for o in parts}) == 3
+    assert len({tuple(o.color) for o in parts}) == 3
+    for k, part in enumerate(parts):
+        assert part["vertex_count"] == 9 and len(part.data.polygons) == 8
+        assert part["area"] == pytest.approx(1.0)
+        assert part["kind"] == "floor" and list(part["normal"]) == [0.0, 0.0, 1.0]
+        assert _capture_points(part)[:, 0].min() == pytest.approx(2.0 * k, abs=1e-5)
+        assert part.parent is not None and part.users_collection == floor.users_collection
+
+
+def test_refit_after_moving_vertices(tmp_path, write_result):
+    (wall,) = _import(_result(tmp_path, write_result, [_wall_half(0.0, 0.0)]))
+    # Turn the wall's vertices by 20 degrees about z by hand, as an artist would in Edit Mode.
+    co = np.empty(3 * len(wall.data.vertices), np.float32)
+    wall.data.vertices.foreach_get("co", co)
+    turned = co.reshape(-1, 3) @ _rotation("z", 20.0).T.astype(np.float32)
+    wall.data.vertices.foreach_set("co", turned.ravel())
+    wall.data.update()
+    _select([wall])
+    assert bpy.ops.airplanes.refit_plane() == {"FINISHED"}
+    truth = _rotation("z", 20.0) @ np.array([1.0, 0, 0])
+    assert _angle_deg(wall["normal"], truth) < 1e-3
+    assert float(np.asarray(wall["normal"]) @ truth) > 0  # still facing the same side
+    points = _capture_points(wall)
+    np.testing.assert_allclose(points @ np.asarray(wall["normal"]) + wall["offset"], 0,
+                               atol=1e-5)
+    assert wall["area"] == pytest.approx(2.0, rel=1e-4)
+
+
+def test_snap_moves_only_the_selected_vertices_onto_the_plane(tmp_path, write_result):
+    (wall,) = _import(_result(tmp_path, write_result, [_wall_half(0.0, 0.0)]))
+    co = np.empty(3 * len(wall.data.vertices), np.float32)
+    wall.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    co[:, 0] += np.linspace(-0.1, 0.1, len(co), dtype=np.float32)  # off the plane x = 1
+    wall.data.vertices.foreach_set("co", co.ravel())
+    _select([wall])
+    assert not bpy.ops.airplanes.snap_to_plane.poll()  # Object Mode: nothing to snap
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="DESELECT")  # else edges and faces select all vertices
+    bpy.ops.object.mode_set(mode="OBJECT")
+    selected = np.arange(len(co)) % 2 == 0
+    wall.data.vertices.foreach_set("select", selected)
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.airplanes.snap_to_plane() == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    distance = _capture_points(wall) @ np.asarray(wall["normal"]) + wall["offset"]
+    assert np.abs(distance[selected]).max() < 1e-5
+    np.testing.assert_allclose(distance[~selected], co[~selected, 0], atol=1e-5)
+
+
+def _floor_piece(x0: float, z: float = 0.0, size: float = 1.0, kind: str = "floor") -> dict:
+    v, f = grid((x0, 0, z), (size, 0, 0), (0, size, 0), 2, 2)
+    return {"vertices": v, "faces": f, "normal": (0, 0, 1), "offset": -z, "kind": kind,
+            "area": size * size}
+
+
+def test_select_coplanar_and_similar(tmp_path, write_result):
+    parts = [_floor_piece(0.0), _floor_piece(2.0, z=0.01),
+             _floor_piece(4.0, z=0.7, kind="horizontal"), _floor_piece(6.0, size=0.3),
+             _wall_half(0.0, 0.0)]
+    a, b, table, small, wall = _import(_result(tmp_path, write_result, parts))
+    _select([a])
+    assert bpy.ops.airplanes.select_coplanar(max_angle=5, max_distance=0.05) == {"FINISHED"}
+    assert {o.name for o in bpy.context.selected_objects} == {a.name, b.name, small.name}
+    _select([a])
+    assert bpy.ops.airplanes.select_similar(area_tolerance=0.25) == {"FINISHED"}
+    assert {o.name for o in bpy.context.selected_objects} == {a.name, b.name}
+
+
+def test_delete_small_and_recolour(tmp_path, write_result):
+    parts = [_floor_piece(0.0), _floor_piece(2.0, size=0.3), _floor_piece(4.0, size=0.2)]
+    big, small, tiny = _import(_result(tmp_path, write_result, parts))
+    _select([big, small, tiny])
+    assert bpy.ops.airplanes.recolor_planes(mode="DISTINCT", shift=3) == {"FINISHED"}
+    colors = {tuple(round(c, 4) for c in o.active_material.diffuse_color) for o in
+              (big, small, tiny)}
+    assert len(colors) == 3
+    assert bpy.ops.airplanes.recolor_planes(mode="SINGLE", color=(1, 0, 0)) == {"FINISHED"}
+    for obj in (big, small, tiny):
+        assert tuple(obj.active_material.diffuse_color) == pytest.approx((1, 0, 0, 1))
+        assert tuple(obj.color) == pytest.approx((1, 0, 0, 1))
+    names = big.name
+    assert bpy.ops.airplanes.delete_small_planes(min_area=0.5) == {"FINISHED"}
+    assert [o.name for o in bpy.context.scene.objects if "plane_id" in o] == [names]
