@@ -46,6 +46,9 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
 
         if job is None:
             layout.operator("airplanes.reconstruct", icon="MESH_GRID")
+            row = layout.row(align=True)
+            row.operator("airplanes.import_result", text="Import Result...", icon="IMPORT")
+            row.prop(settings, "one_mesh", text="One Mesh", toggle=True)
         else:
             self._draw_running(layout, job)
         self._draw_last_run(layout, settings, running=job is not None)
@@ -81,9 +84,58 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
                          icon="IMPORT").directory = settings.result_dir
 
 
+class VIEW3D_PT_airplanes_edit(bpy.types.Panel):
+    """The plane tools; each greys out (with its reason as a tooltip) where it does not apply."""
+
+    bl_label = "Edit Planes"
+    bl_idname = "VIEW3D_PT_airplanes_edit"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "AirPlanes"
+    bl_parent_id = VIEW3D_PT_airplanes.bl_idname
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        col = layout.column(align=True)
+        col.label(text="Edit", icon="EDITMODE_HLT")
+        row = col.row(align=True)
+        row.operator("airplanes.merge_planes", text="Merge")
+        row.operator("airplanes.split_plane", text="Split")
+        row = col.row(align=True)
+        row.operator("airplanes.refit_plane", text="Refit")
+        row.operator("airplanes.snap_to_plane", text="Snap Vertices")
+
+        col = layout.column(align=True)
+        col.label(text="Select", icon="RESTRICT_SELECT_OFF")
+        row = col.row(align=True)
+        row.operator("airplanes.select_coplanar", text="Coplanar")
+        row.operator("airplanes.select_similar", text="Similar")
+
+        col = layout.column(align=True)
+        col.label(text="Clean Up", icon="BRUSH_DATA")
+        row = col.row(align=True)
+        row.operator("airplanes.simplify_planes", text="Simplify")
+        row.operator("airplanes.close_gaps", text="Close Gaps")
+        row = col.row(align=True)
+        row.operator("airplanes.delete_small_planes", text="Delete Small")
+        row.operator("airplanes.recolor_planes", text="Recolour")
+
+        col = layout.column(align=True)
+        col.label(text="Export", icon="EXPORT")
+        row = col.row(align=True)
+        row.operator("airplanes.export_planes", text="Planes (.json)")
+        if hasattr(bpy.ops.wm, "obj_export"):
+            row.operator("wm.obj_export", text="Mesh (.obj)").export_selected_objects = True
+
+
+_CLASSES = (VIEW3D_PT_airplanes, VIEW3D_PT_airplanes_edit)
+
+
 def register() -> None:
-    bpy.utils.register_class(VIEW3D_PT_airplanes)
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
 
 
 def unregister() -> None:
-    bpy.utils.unregister_class(VIEW3D_PT_airplanes)
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -44,3 +44,7 @@ class AIRPLANES_OT_import_result(bpy.types.Operator):
             return self.execute(context)
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
+
+
+def menu_func_import(self, context: bpy.types.Context) -> None:
+    self.layout.operator(AIRPLANES_OT_import_result.bl_idname, text="AirPlanes Result")

@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+from pathlib import Path
 
 import bpy
 import numpy as np
 import pytest
 
 from tests.meshes import grid
+
+REPO = Path(__file__).resolve().parents[2]
 
 # The frame empty of these results: capture -Y up stood Z-up (+90 degrees about X), moved.
 ALIGN = [[1, 0, 0, 0.5], [0, 0, -1, 0.0], [0, 1, 0, 0.2], [0, 0, 0, 1]]
@@ -237,3 +241,64 @@ def test_delete_small_and_recolour(tmp_path, write_result):
     names = big.name
     assert bpy.ops.airplanes.delete_small_planes(min_area=0.5) == {"FINISHED"}
     assert [o.name for o in bpy.context.scene.objects if "plane_id" in o] == [names]
+
+
+@pytest.fixture(scope="module")
+def sample_result(worker_python, tmp_path_factory):
+    """A real worker result: the shipped sample room, geometry-only (a few seconds)."""
+    out = tmp_path_factory.mktemp("sample") / "result"
+    subprocess.run([worker_python, "-m", "core", "reconstruct", str(REPO / "samples" /
+                    "simple-room"), "--out", str(out), "--method", "geometry"],
+                   cwd=REPO, check=True, capture_output=True)
+    return out
+
+
+def _mesh_area(obj) -> float:
+    obj.data.calc_loop_triangles()
+    return sum(t.area for t in obj.data.loop_triangles)
+
+
+def test_simplify_replaces_the_jagged_floor_by_a_clean_polygon(sample_result):
+    planes = _import(sample_result)
+    floor = max(planes, key=lambda o: o["area"])
+    assert floor["kind"] == "floor"
+    area, count = _mesh_area(floor), len(floor.data.vertices)
+    _select([floor])
+    assert bpy.ops.airplanes.simplify_planes(tolerance=0.02) == {"FINISHED"}
+    assert _mesh_area(floor) == pytest.approx(area, rel=0.01)
+    assert floor["area"] == pytest.approx(area, rel=0.01)
+    assert len(floor.data.vertices) < count / 20
+    assert max(len(p.vertices) for p in floor.data.polygons) > 3  # n-gons, not triangles
+    distance = _capture_points(floor) @ np.asarray(floor["normal"]) + floor["offset"]
+    assert np.abs(distance).max() < 1e-5
+
+
+def test_one_mesh_import_has_a_material_slot_per_plane(room_result):
+    bpy.context.scene.airplanes.one_mesh = True
+    assert bpy.ops.airplanes.import_result(directory=str(room_result)) == {"FINISHED"}
+    (obj,) = [o for o in bpy.data.collections["test-room"].objects if o.type == "MESH"]
+    mesh = obj.data
+    assert obj["airplanes_planes"] == 3 and len(mesh.materials) == 3
+    assert [m["kind"] for m in mesh.materials] == ["floor", "wall", ""]
+    assert [m.name for m in mesh.materials] == ["Floor", "Wall", "Plane.002"]
+    assert len({tuple(m.diffuse_color) for m in mesh.materials}) == 3
+    slot = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("material_index", slot)
+    ids = np.empty(len(mesh.polygons), np.int32)
+    mesh.attributes["plane_id"].data.foreach_get("value", ids)
+    np.testing.assert_array_equal(np.bincount(slot), [8, 4, 2])  # the faces of each plane
+    np.testing.assert_array_equal(ids, slot)
+    # Every face's vertices lie on the plane its material records (capture frame, no frame here).
+    co = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.vertices.foreach_get("co", co)
+    corners = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    normals = np.array([m["normal"] for m in mesh.materials])[np.repeat(slot, 3)]
+    offsets = np.array([m["offset"] for m in mesh.materials])[np.repeat(slot, 3)]
+    distance = np.sum(co.reshape(-1, 3)[corners] * normals, axis=1) + offsets
+    np.testing.assert_allclose(distance, 0, atol=1e-5)
+    # The plane tools need one object per plane: they say so.
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    with pytest.raises(RuntimeError, match="one object per plane"):
+        bpy.ops.airplanes.split_plane()
