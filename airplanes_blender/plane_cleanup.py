@@ -17,9 +17,10 @@ import numpy as np
 from mathutils import Vector
 from mathutils.geometry import delaunay_2d_cdt
 
-from ..core.plane_polygons import PlanePolygon, lift_to_plane, mesh_polygons
-from .plane_objects import (capture_vertices, frame_matrix, plane_of, store_plane, triangles,
-                            world_plane, world_vertices)
+from ..core.plane_polygons import (PlanePolygon, lift_to_plane, mesh_polygons, plane_basis,
+                                   point_in_loop, signed_area)
+from .plane_objects import (CLEAN, capture_vertices, frame_matrix, plane_of, polygons,
+                            store_plane, triangles, world_plane, world_vertices)
 
 _CDT_NGONS_NO_HOLES = 5
 _CDT_EPSILON = 1e-6  # metres: CDT merges vertices closer than this
@@ -58,12 +59,75 @@ def polygons_to_mesh(polys: list[PlanePolygon]) -> tuple[np.ndarray, np.ndarray,
     return np.concatenate(points), np.concatenate(sizes), np.concatenate(index)
 
 
+def _cycles(succ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For the permutation ``succ``: each element's cycle id (its smallest member) and an
+    ordering key along the cycle, by pointer doubling (log2 of the longest cycle rounds)."""
+    n = len(succ)
+    rounds = int(np.ceil(np.log2(max(n, 2)))) + 1
+    label, jump = np.arange(n), succ.copy()
+    for _ in range(rounds):
+        label, jump = np.minimum(label, label[jump]), jump[jump]
+    last = succ == label  # cut each cycle before its smallest member; count steps to the cut
+    dist, step = np.where(last, 0, 1), np.where(last, np.arange(n), succ)
+    for _ in range(rounds):
+        dist, step = dist + dist[step], step[step]
+    return label, -dist
+
+
+def face_outline(points: np.ndarray, sizes: np.ndarray, loops: np.ndarray, normal: np.ndarray,
+                 offset: float) -> list[PlanePolygon]:
+    """The exact outline of faces wound counter-clockwise seen from +``normal`` (as
+    :func:`polygon_faces` makes them): edges used by one face, chained into loops; loops that
+    run counter-clockwise are outer boundaries, clockwise ones holes of the smallest outer
+    boundary around them."""
+    if len(sizes) == 0:
+        return []
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    following = np.arange(len(loops)) + 1
+    following[starts + sizes - 1] = starts
+    a, b = loops, loops[following]
+    key = np.minimum(a, b) * len(points) + np.maximum(a, b)
+    _, inverse, count = np.unique(key, return_inverse=True, return_counts=True)
+    boundary = count[inverse.reshape(-1)] == 1
+    a, b = a[boundary], b[boundary]
+    by_start = np.argsort(a, kind="stable")
+    succ = by_start[np.searchsorted(a[by_start], b)]  # the boundary edge leaving each end
+    label, rank = _cycles(succ)
+    order = np.lexsort((rank, label))
+    cut = np.flatnonzero(np.r_[True, label[order][1:] != label[order][:-1]])
+    u, v = plane_basis(normal)
+    rings = [points[a[idx]] for idx in np.split(order, cut[1:])]
+    flat = [np.stack([r @ u, r @ v], axis=1) for r in rings]
+    area = np.array([signed_area(f) for f in flat])
+    outers = [i for i in np.argsort(area) if area[i] > 0]  # smallest outer first
+    holes: dict[int, list[np.ndarray]] = {i: [] for i in outers}
+    for h in np.flatnonzero(area < 0):  # one step per loop, a plane has a few
+        probe = flat[h][:2].mean(axis=0)
+        around = [i for i in outers if point_in_loop(probe, flat[i])]
+        if around:
+            holes[around[0]].append(rings[h])
+    return [PlanePolygon(np.asarray(normal, np.float64), float(offset), rings[i], holes[i])
+            for i in outers[::-1]]
+
+
+def plane_polygons(obj: bpy.types.Object, points: np.ndarray, normal: np.ndarray,
+                   offset: float, tolerance: float) -> list[PlanePolygon]:
+    """``obj``'s polygons from ``points`` (its vertices in some frame) on ``normal, offset``
+    (the same frame): read exactly from clean faces, else traced from its triangles."""
+    if obj.get(CLEAN):
+        polys = face_outline(points, *polygons(obj.data), normal, offset)
+        if polys:
+            return polys
+    return _mesh_polygons(obj.name, points, triangles(obj.data), normal, offset, tolerance)
+
+
 def simplify_plane(obj: bpy.types.Object, tolerance: float = 0.02) -> list[PlanePolygon]:
     """Replace ``obj``'s faces by its clean polygons (capture frame), on its stored plane."""
     normal, offset = plane_of(obj)
     polys = _mesh_polygons(obj.name, capture_vertices(obj), triangles(obj.data), normal, offset,
                            tolerance)
     store_plane(obj, *polygons_to_mesh(polys), normal, offset)
+    obj[CLEAN] = True
     return polys
 
 
@@ -88,8 +152,7 @@ def _mesh_polygons(name: str, points: np.ndarray, tris: np.ndarray, normal: np.n
 def world_polygons(obj: bpy.types.Object, tolerance: float = 0.02) -> list[PlanePolygon]:
     """``obj``'s clean polygons in world coordinates."""
     normal, offset = world_plane(obj)
-    return _mesh_polygons(obj.name, world_vertices(obj), triangles(obj.data), normal, offset,
-                          tolerance)
+    return plane_polygons(obj, world_vertices(obj), normal, offset, tolerance)
 
 
 def _to_capture(obj: bpy.types.Object, polygon: PlanePolygon) -> PlanePolygon:
@@ -122,4 +185,5 @@ def close_plane_gaps(objects: list[bpy.types.Object], max_gap: float = 0.15,
     for k, obj in enumerate(objects):
         mine = [_to_capture(obj, closed[i]) for i in np.flatnonzero(owner == k)]
         store_plane(obj, *polygons_to_mesh(mine), *plane_of(obj))
+        obj[CLEAN] = True
     return len(objects)

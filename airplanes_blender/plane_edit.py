@@ -14,8 +14,9 @@ import numpy as np
 from ..core.colors import plane_colors
 from ..core.plane_polygons import fit_plane
 from .compat import set_base_color
-from .plane_objects import (capture_from_local, capture_vertices, is_plane, plane_of, polygons,
-                            project_onto_plane, store_plane, world_plane, write_properties)
+from .plane_objects import (CLEAN, capture_from_local, capture_vertices, is_plane, plane_of,
+                            polygons, project_onto_plane, store_plane, world_plane,
+                            write_properties)
 
 
 class PlaneEditError(ValueError):
@@ -51,6 +52,7 @@ def merge_planes(objects: list[bpy.types.Object]) -> bpy.types.Object:
     normal, offset = _fit(points, plane_of(target)[0], f"merging into '{target.name}'")
     store_plane(target, project_onto_plane(points, normal, offset), np.concatenate(sizes),
                 np.concatenate(loops), normal, offset)
+    target[CLEAN] = False  # clean parts side by side: trace the union's outline again
     for obj in objects[1:]:
         _remove_object(obj)
     return target

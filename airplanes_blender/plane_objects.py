@@ -21,6 +21,9 @@ import numpy as np
 from mathutils import Matrix
 
 PLANE_ID = "plane_id"
+# True on planes whose faces are clean polygons (simplified, gaps closed): their outline is then
+# read from the faces exactly instead of traced again from triangles.
+CLEAN = "clean_outline"
 
 
 def is_plane(obj: bpy.types.Object | None) -> bool:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 from pathlib import Path
 
@@ -245,7 +246,10 @@ def test_delete_small_and_recolour(tmp_path, write_result):
 
 @pytest.fixture(scope="module")
 def sample_result(worker_python, tmp_path_factory):
-    """A real worker result: the shipped sample room, geometry-only (a few seconds)."""
+    """A real worker result: the shipped sample room, geometry-only (a few seconds), or the
+    result folder $AIRPLANES_TEST_RESULT."""
+    if os.environ.get("AIRPLANES_TEST_RESULT"):
+        return Path(os.environ["AIRPLANES_TEST_RESULT"])
     out = tmp_path_factory.mktemp("sample") / "result"
     subprocess.run([worker_python, "-m", "core", "reconstruct", str(REPO / "samples" /
                     "simple-room"), "--out", str(out), "--method", "geometry"],
@@ -258,7 +262,7 @@ def _mesh_area(obj) -> float:
     return sum(t.area for t in obj.data.loop_triangles)
 
 
-def test_simplify_replaces_the_jagged_floor_by_a_clean_polygon(sample_result):
+def test_simplify_replaces_the_jagged_floor_by_a_clean_polygon(ext, sample_result):
     planes = _import(sample_result)
     floor = max(planes, key=lambda o: o["area"])
     assert floor["kind"] == "floor"
@@ -271,6 +275,12 @@ def test_simplify_replaces_the_jagged_floor_by_a_clean_polygon(sample_result):
     assert max(len(p.vertices) for p in floor.data.polygons) > 3  # n-gons, not triangles
     distance = _capture_points(floor) @ np.asarray(floor["normal"]) + floor["offset"]
     assert np.abs(distance).max() < 1e-5
+    # The clean faces give back their outline exactly (what export and gap closing read).
+    cleanup = ext("airplanes_blender.plane_cleanup")
+    (outline,) = cleanup.plane_polygons(floor, _capture_points(floor), np.asarray(floor["normal"]),
+                                        floor["offset"], 0.02)
+    assert outline.area() == pytest.approx(floor["area"], rel=1e-6)
+    assert outline.vertex_count == len(floor.data.vertices)
 
 
 def test_one_mesh_import_has_a_material_slot_per_plane(room_result):
