@@ -46,6 +46,9 @@ METHODS: dict[str, Method] = {m.name: m for m in [
            "per-pixel embeddings fused in the TSDF, no test-time optimisation (paper's ablation)"),
     Method("airplanes-fused-noisy", ("--method", "airplanes-fused"), "noisy",
            "the same ablation on noisy depth"),
+    Method("airplanes-meanshift", ("--method", "airplanes", "--online"), "clean",
+           "AirPlanes online: the MLP's online schedule, mean-shift + geometry every 5 "
+           "keyframes, Hungarian-stable ids (core/online)", default=False),
     Method("airplanes-oracle", ("--method", "airplanes", "--cues", "oracle"), "clean",
            "AirPlanes with ground-truth instance masks as the 2-D cues (upper bound)"),
     Method("airplanes-oracle-noisy", ("--method", "airplanes", "--cues", "oracle"), "noisy",

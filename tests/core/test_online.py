@@ -1,0 +1,204 @@
+"""Online mode (core/online): mean-shift, stable ids, growing TSDF, and real ``--online`` worker runs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.online.meanshift import MeanShiftParams, mean_shift
+from core.online.tracking import correspondence, match_tracks
+from core.plyio import read_ply
+from core.tsdf import TSDFParams, TSDFVolume, grow_volume
+from tests.box_room import K, camera_path, render_depth
+
+OFFLINE_PLANE_KEYS = {"id", "normal", "offset", "centroid", "area", "vertex_count", "color", "kind"}
+
+
+def test_mean_shift_separates_clusters():
+    rng = np.random.default_rng(0)
+    centres = np.array([[0, 0, 0], [1.2, 0, 0], [0, 1.0, 0.5], [-1, -1, 1]], np.float32)
+    sizes = [3000, 1500, 800, 200]
+    truth = np.repeat(np.arange(4), sizes)
+    x = centres[truth] + rng.normal(0, 0.03, (len(truth), 3)).astype(np.float32)
+    labels, modes = mean_shift(x, MeanShiftParams(bandwidth=0.25))
+    assert len(modes) == 4
+    # Every true cluster is one label and no label spans two clusters.
+    pairs = np.unique(np.stack([truth, labels], 1), axis=0)
+    assert len(pairs) == 4
+    # Modes near the true centres, numbered by density (the largest cluster first).
+    assert np.abs(modes - centres).max() < 0.05
+
+
+def test_mean_shift_bandwidth_merges_close_clusters():
+    rng = np.random.default_rng(1)
+    x = np.concatenate([rng.normal(0, 0.02, (500, 3)), rng.normal(0, 0.02, (500, 3)) + [0.1, 0, 0]])
+    labels, modes = mean_shift(x.astype(np.float32))
+    assert len(modes) == 1 and (labels == 0).all()  # 0.1 apart: one mode at bandwidth 0.25
+
+
+def test_hungarian_keeps_ids_under_a_permuted_relabelling():
+    rng = np.random.default_rng(2)
+    points = rng.uniform(0, 5, (4000, 3)).astype(np.float32)
+    old = (points[:, 0] // 1).astype(np.int64)  # 5 slabs
+    old[points[:, 1] > 4.5] = -1
+    tracks = np.array([10, 3, 7, 42, 5])[np.maximum(old, 0)]
+    tracks[old < 0] = -1
+    perm = np.array([3, 0, 4, 1, 2])
+    new_labels = np.where(old >= 0, perm[np.maximum(old, 0)], -1)
+    jittered = points + rng.normal(0, 0.001, points.shape).astype(np.float32)
+    near = correspondence(points, jittered, 0.01)
+    tracked = match_tracks(tracks, near, new_labels, next_id=43)
+    now = np.where(new_labels >= 0, tracked.track_ids[np.maximum(new_labels, 0)], -1)
+    assert (now == tracks).all()
+    assert tracked.changed == 0 and tracked.considered == int((tracks >= 0).sum())
+    assert tracked.next_id == 43
+
+
+def test_hungarian_split_keeps_id_on_the_larger_part_and_counts_changes():
+    points = np.stack([np.linspace(0, 1, 1000), np.zeros(1000), np.zeros(1000)], 1)
+    tracks = np.full(1000, 8)
+    new_labels = (points[:, 0] > 0.7).astype(np.int64)  # 700 + 300
+    tracked = match_tracks(tracks, correspondence(points, points, 0.01), new_labels, next_id=9)
+    assert tracked.track_ids.tolist() == [8, 9] and tracked.next_id == 10
+    assert tracked.changed == 300 and tracked.changed_fraction == pytest.approx(0.3)
+
+
+def test_grow_volume_keeps_fused_voxels():
+    params = TSDFParams(voxel_size=0.08)
+    pose = camera_path(8)[0]
+    depth = render_depth(pose)
+    small = TSDFVolume.allocate(np.array([0.0, 0.0, 0.0]), (24, 24, 16), params)
+    small.integrate(depth, K, pose)
+    grown = grow_volume(small, np.array([-1.0, -0.5, -0.2]), np.array([4.5, 3.5, 2.8]), params)
+    shift = np.round((small.origin - grown.origin) / params.voxel_size).astype(int)
+    assert (shift % params.block == 0).all() and (shift > 0).all()
+    sl = tuple(slice(s, s + d) for s, d in zip(shift, small.dims))
+    assert grown.weight.sum() == small.weight.sum() > 0
+    assert np.array_equal(grown.tsdf[sl].numpy(), small.tsdf.numpy())
+    assert grow_volume(grown, grown.origin, grown.origin + 0.5, params) is grown
+
+
+# -- the worker ------------------------------------------------------------------------------------
+
+
+def _worker(repo_root, *args) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "core", "reconstruct", *map(str, args)],
+                            cwd=repo_root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _lines(proc: subprocess.Popen, on_line=None) -> list[dict]:
+    lines = []
+    for raw in proc.stdout:
+        msg = json.loads(raw)
+        lines.append(msg)
+        if on_line is not None:
+            on_line(msg)
+    proc.wait(timeout=300)
+    return lines
+
+
+def _check_result(folder: Path, partial: bool) -> dict:
+    report = json.loads((folder / "report.json").read_text())
+    planes = json.loads((folder / "planes.json").read_text())["planes"]
+    assert report["complete"] is (not partial) and report["partial"] is partial
+    assert planes and all(OFFLINE_PLANE_KEYS | {"track_id"} == set(p) for p in planes)
+    vertices, _, attrs = read_ply(folder / "planar_mesh.ply")
+    assert {"plane_id", "emb_0", "emb_1", "emb_2"} <= set(attrs)
+    assert set(np.unique(attrs["plane_id"])) <= {p["id"] for p in planes}
+    assert (folder / "mesh.ply").is_file()
+    return {"report": report, "planes": planes}
+
+
+def test_online_run_writes_partials_atomically_and_a_final_result(repo_root, box_room_capture,
+                                                                   tmp_path):
+    out = tmp_path / "out"
+    seen = []
+
+    def on_line(msg):  # read each partial folder as soon as it is announced
+        if "partial" in msg:
+            folder = Path(msg["partial"]["out"])
+            seen.append((msg["partial"], _check_result(folder, partial=True)))
+            assert not [p for p in folder.iterdir() if p.name.startswith(".staging")]
+
+    proc = _worker(repo_root, box_room_capture, "--out", out, "--online", "--online-every", 2,
+                   "--max-keyframes", 6)
+    lines = _lines(proc, on_line)
+    assert proc.returncode == 0, proc.stderr.read()[-2000:]
+    assert [s[0]["keyframes"] for s in seen] == [2, 4, 6]
+    assert lines[-1]["type"] == "done" and lines[-1]["summary"]["keyframes"] == 6
+    final = _check_result(out, partial=False)
+    assert not (out / "partials").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".staging")]
+    # Stable ids: the large planes seen at keyframe 4 keep their track ids at keyframe 6.
+    tracks4 = {p["track_id"] for p in seen[1][1]["planes"] if p["area"] > 1.0}
+    tracks6 = {p["track_id"] for p in final["planes"]}
+    assert tracks4 and len(tracks4 & tracks6) >= len(tracks4) - 1
+    online = final["report"]["online"]
+    assert len(online["keyframe_seconds"]) == 6
+    assert {"fusion", "cues", "mlp", "mesh", "clustering", "total"} <= set(online["summary_ms"])
+    changed = [u["changed_fraction"] for u in online["label_stability"]["updates"]]
+    assert changed[0] is None and all(0 <= c <= 1 for c in changed[1:])
+
+
+def _copy_frames(src: Path, dst: Path, n: int, delay: float) -> None:
+    shutil.copy(src / "camera-intrinsics.txt", dst / "camera-intrinsics.txt")
+    for i in range(n):  # as a capture app would: depth and pose first, colour last
+        time.sleep(delay)
+        for kind in ("depth.png", "pose.txt", "color.png"):
+            name = f"frame-{i:06d}.{kind}"
+            shutil.copy(src / name, dst / f".{name}")
+            (dst / f".{name}").rename(dst / name)
+
+
+def test_follow_reads_a_growing_folder(repo_root, box_room_capture, tmp_path):
+    live = tmp_path / "live"
+    live.mkdir()
+    writer = threading.Thread(target=_copy_frames, args=(box_room_capture, live, 4, 0.3))
+    writer.start()
+    proc = _worker(repo_root, live, "--out", tmp_path / "out", "--online", "--follow",
+                   "--idle-timeout", 2, "--online-every", 2)
+    lines = _lines(proc)
+    writer.join()
+    assert proc.returncode == 0, proc.stderr.read()[-2000:]
+    assert [m["partial"]["keyframes"] for m in lines if "partial" in m] == [2, 4]
+    report = _check_result(tmp_path / "out", partial=False)["report"]
+    assert report["keyframes"] == [f"frame-{i:06d}" for i in range(4)]
+
+
+def test_bad_frames_give_clear_errors(repo_root, box_room_capture, tmp_path):
+    bad = tmp_path / "bad"
+    shutil.copytree(box_room_capture, bad)
+    (bad / "frame-000008.depth.png").write_bytes(b"not a png")  # keyframe 2 of 4 (0, 8, 15, 23)
+    proc = _worker(repo_root, bad, "--out", tmp_path / "out", "--online", "--max-keyframes", 4)
+    lines = _lines(proc)
+    assert proc.returncode == 1
+    assert lines[-1]["type"] == "error"
+    assert "keyframe 2 (frame frame-000008)" in lines[-1]["message"]
+    assert "frame-000008.depth.png" in lines[-1]["message"]
+    assert not (tmp_path / "out" / "planes.json").exists()
+    assert not (tmp_path / "out" / "partials").exists()
+
+    # Following: a frame whose pose never arrives is reported once the folder stays idle.
+    live = tmp_path / "live"
+    live.mkdir()
+    _copy_frames(box_room_capture, live, 1, 0.0)
+    shutil.copy(box_room_capture / "frame-000001.color.png", live / "frame-000001.color.png")
+    shutil.copy(box_room_capture / "frame-000001.depth.png", live / "frame-000001.depth.png")
+    proc = _worker(repo_root, live, "--out", tmp_path / "out2", "--online", "--follow",
+                   "--idle-timeout", 1)
+    lines = _lines(proc)
+    assert proc.returncode == 1 and "frame-000001.pose.txt" in lines[-1]["message"]
+
+
+def test_online_needs_the_airplanes_method(repo_root, box_room_capture, tmp_path):
+    proc = _worker(repo_root, box_room_capture, "--out", tmp_path, "--online", "--method", "geometry")
+    proc.wait(timeout=60)
+    assert proc.returncode == 2 and "--online needs --method airplanes" in proc.stderr.read()
