@@ -15,8 +15,7 @@ from ..core.colors import plane_colors
 from ..core.plane_polygons import fit_plane
 from .compat import set_base_color
 from .plane_objects import (CLEAN, capture_from_local, capture_vertices, is_plane, plane_of,
-                            polygons, project_onto_plane, store_plane, world_plane,
-                            write_properties)
+                            polygons, project_onto_plane, store_plane, world_plane)
 
 
 class PlaneEditError(ValueError):
@@ -249,7 +248,3 @@ def delete_small(objects: list[bpy.types.Object], min_area: float) -> int:
         _remove_object(obj)
     return len(small)
 
-
-__all__ = ["PlaneEditError", "connected_parts", "coplanar_mask", "delete_small", "merge_planes",
-           "planes_in", "recolor", "refit_plane", "set_color", "similar_mask", "snap_vertices",
-           "split_plane", "write_properties"]

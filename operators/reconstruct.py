@@ -141,7 +141,8 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
             settings.status, settings.message = "FAILED", str(exc).strip()
             self.report({"ERROR"}, f"AirPlanes: import failed: {str(exc).strip()}")
             return {"CANCELLED"}
-        planes = len([o for o in set(bpy.data.objects) - before if o.type == "MESH"])
+        planes = sum(o.get("airplanes_planes", 1) for o in set(bpy.data.objects) - before
+                     if o.type == "MESH")  # a one-mesh import holds them all
         settings.summary = reconstruction.summary_text(result, planes)
         self.report({"INFO"}, f"AirPlanes: {settings.summary}")
         return {"FINISHED"}

@@ -7,7 +7,6 @@ import json
 
 import bpy
 import numpy as np
-import pytest
 
 # The result's frame empty: capture -Y up stood Z-up, moved (so world != capture coordinates).
 ALIGN = [[1, 0, 0, 0.5], [0, 0, -1, 0.0], [0, 1, 0, 0.2], [0, 0, 0, 1]]
