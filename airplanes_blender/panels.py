@@ -37,6 +37,10 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
             box.prop(settings, "cues")
             if settings.cues == "learned":
                 box.prop(settings, "weights")
+        if settings.method == "airplanes":
+            row = box.row(align=True)
+            row.prop(settings, "online")
+            row.prop(settings, "online_every", text="Every")
         box.prop(settings, "voxel_size")
         box.prop(settings, "max_depth")
         sub = box.column(align=True)

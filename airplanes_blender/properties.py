@@ -83,6 +83,14 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
         description=("Import a result as one mesh with a material slot per plane instead of one "
                      "object per plane (the plane editing tools need one object per plane)"))
 
+    online: bpy.props.BoolProperty(
+        name="Online (live planes)", default=False,
+        description=("AirPlanes method: process keyframes in order and show the planes growing "
+                     "while the worker runs (mean-shift grouping, the paper's online variant)"))
+    online_every: bpy.props.IntProperty(
+        name="Update Every", default=_D.online_every, min=1, soft_max=50,
+        description="Online: update the live planes every this many keyframes")
+
     # State of the last run, written by airplanes_blender.reconstruction.
     status: bpy.props.EnumProperty(name="Status", items=STATUS_ITEMS, default="IDLE")
     progress: bpy.props.FloatProperty(name="Progress", min=0.0, max=1.0, subtype="FACTOR")
@@ -96,7 +104,8 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
             method=self.method, cues=self.cues, weights=bpy.path.abspath(self.weights) if self.weights else "",
             voxel_size=self.voxel_size, max_depth=self.max_depth,
             max_keyframes=self.max_keyframes, min_translation=self.keyframe_translation,
-            min_rotation_deg=self.keyframe_rotation, up=self.up_axis, scale=self.scale)
+            min_rotation_deg=self.keyframe_rotation, up=self.up_axis, scale=self.scale,
+            online=self.online and self.method == "airplanes", online_every=self.online_every)
 
 
 def settings(context: bpy.types.Context | None = None) -> AirPlanesSettings:

@@ -13,11 +13,14 @@ import bpy
 
 from . import ADDON_ID
 from .job_runner import JobResult, WorkerJob, WorkerMessage
+from .live_update import LivePlanes
+from .result_data import ResultError
 from .preferences import worker_python
 from .properties import AirPlanesSettings
 from .worker import extension_root, reconstruct_command, worker_env
 
 _active: WorkerJob | None = None  # the running job, shared by the panel and the cancel operator
+_live: LivePlanes | None = None  # the running online job's live planes (live_update.py)
 
 
 class ReconstructionError(RuntimeError):
@@ -68,6 +71,8 @@ def start(context: bpy.types.Context, settings: AirPlanesSettings, capture: Path
     except Exception as exc:
         raise ReconstructionError(str(exc)) from exc
     _active = job
+    global _live
+    _live = LivePlanes(context.scene) if settings.params().online else None
     settings.status, settings.progress = "RUNNING", 0.0
     settings.stage, settings.message = "starting", ""
     settings.result_dir = str(out)
@@ -78,6 +83,12 @@ def follow(settings: AirPlanesSettings, job: WorkerJob, messages: list[WorkerMes
     """Copy the job's latest progress into the settings (the panel draws from them)."""
     if messages:
         settings.progress, settings.stage, settings.message = job.progress, job.stage, job.message
+    partials = [m.data["partial"] for m in messages if isinstance(m.data.get("partial"), dict)]
+    if partials and _live is not None and job is _active:
+        try:  # only the newest matters; an older folder may already be gone
+            _live.apply(str(partials[-1].get("out", "")))
+        except ResultError as exc:
+            print(f"AirPlanes: live update skipped: {exc}")
 
 
 def cancel_active() -> bool:
@@ -113,8 +124,12 @@ def finish(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:
     global _active
     result = job.result
     assert result is not None, "finish() before the job ended"
+    global _live
     if _active is job:
         _active = None
+        if _live is not None:  # the final import (or nothing, on failure) replaces them
+            _live.discard()
+            _live = None
     if result.ok:
         settings.status, settings.progress, settings.message = "DONE", 1.0, ""
     else:

@@ -78,6 +78,8 @@ class ReconstructParams:
     min_rotation_deg: float = _D.keyframe_rotation_deg
     up: str = _D.up
     scale: float = _D.scale
+    online: bool = False  # --online: live planes while it runs (AirPlanes method only)
+    online_every: int = _D.online_every
 
 
 def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.PathLike,
@@ -96,6 +98,8 @@ def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.P
             argv += ["--weights", params.weights]
     if params.max_keyframes > 0:
         argv += ["--max-keyframes", str(params.max_keyframes)]
+    if params.online:
+        argv += ["--online", "--online-every", str(params.online_every)]
     return argv
 
 
