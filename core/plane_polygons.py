@@ -6,15 +6,18 @@ jagged borders, slivers and possibly bow-tie vertices. :func:`mesh_polygons` tur
 tolerance, every vertex exactly on the plane. How:
 
 1. project the triangles to the plane basis (:func:`plane_basis`) and rasterize them into an
-   occupancy grid of cells ``tolerance / 2`` wide (coarser if the grid would exceed ``max_cells``);
+   occupancy grid of cells ``tolerance / 4`` wide (coarser if the grid would exceed ``max_cells``);
    sampling cell centres makes the occupied area an unbiased estimate of the mesh's area and is
-   blind to overlapping, folded or degenerate triangles;
+   blind to overlapping, folded or degenerate triangles; a box filter and a threshold at one
+   half then straighten voxel-scale sawtooth borders (:func:`smooth_occupancy`);
 2. trace the grid's crack edges (between occupied and empty cells) into closed loops with the
    occupied side on the left, so outer boundaries run counter-clockwise and holes clockwise seen
    from +normal; at a saddle corner the walk turns left, keeping diagonal cells apart (loops
    may touch at a point, never cross);
-3. simplify all loops at once with Douglas-Peucker (:func:`simplify_loops`) and lift them back
-   to 3-D on the plane.
+3. simplify all loops at once with Douglas-Peucker (:func:`simplify_loops`), move each kept
+   vertex to the meeting point of the least-squares lines of the traced runs on either side
+   (:func:`fit_loop_edges`; DP vertices sit on the traced contour, which cuts corners), and lift
+   the loops back to 3-D on the plane.
 
 NUMPY ONLY: this module also runs inside Blender's Python. Loops run over planes, polygon loops
 and simplification levels, never over vertices, cells or triangles.
@@ -119,9 +122,10 @@ def mesh_polygons(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, o
     - ``tolerance`` (m): the largest distance of a simplified boundary from the traced one.
     - ``min_hole_area`` (m^2, default ``(4 * tolerance)^2``): smaller holes are noise, dropped;
       ``min_part_area`` (default the same) does the same for parts.
-    - ``smooth_radius`` (m, default ``tolerance``): the occupancy is smoothed over about this
-      distance before tracing (:func:`smooth_occupancy`); 0 turns it off.
-    - ``cell_size`` (m, default ``tolerance / 2``): raster cell; coarsened when the plane's
+    - ``smooth_radius`` (m, default ``2 * tolerance``): the occupancy is smoothed over about
+      this distance before tracing (:func:`smooth_occupancy`), so spikes, notches and sawtooth
+      of a TSDF mesh's voxel scale vanish (at 2 cm, those of a 4 cm TSDF); 0 turns it off.
+    - ``cell_size`` (m, default ``tolerance / 4``): raster cell; coarsened when the plane's
       extent would need more than ``max_cells`` cells.
     Vertices off the plane are projected onto it."""
     if not tolerance > 0:
@@ -134,8 +138,8 @@ def mesh_polygons(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, o
         return []
     lo = tri.reshape(-1, 2).min(axis=0)
     extent = tri.reshape(-1, 2).max(axis=0) - lo
-    cell = _cell_size(extent, tolerance / 2 if cell_size is None else float(cell_size), max_cells)
-    radius = int(round((tolerance if smooth_radius is None else smooth_radius) / cell))
+    cell = _cell_size(extent, tolerance / 4 if cell_size is None else float(cell_size), max_cells)
+    radius = int(round((2 * tolerance if smooth_radius is None else smooth_radius) / cell))
     margin = 1 + 2 * radius  # empty cells all round, also after smoothing
     origin = lo - margin * cell
     shape = tuple((np.ceil(extent / cell).astype(np.int64) + 2 * margin + 1).tolist())
@@ -148,17 +152,32 @@ def mesh_polygons(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, o
 
 
 def smooth_occupancy(occ: np.ndarray, radius: int) -> np.ndarray:
-    """``occ`` filtered twice with a (2 radius + 1)-cell box per axis, thresholded at one half.
+    """``occ`` cleaned of features narrower than a (2 radius + 1)-cell square, then straightened.
 
-    Straightens voxel-scale sawtooth borders to their mean line (a Douglas-Peucker chord through
-    sawtooth tips would otherwise keep every tooth) while keeping a straight border where it is;
-    features thinner than about ``radius`` cells vanish."""
+    Morphological opening (removes spikes) and closing (fills notches and pinholes) with that
+    square, averaged over both orders, then a box filter applied twice per axis and a threshold
+    at one half: sawtooth borders go to their mean line (a Douglas-Peucker chord through
+    sawtooth tips would otherwise keep every tooth); a straight border stays where it is."""
     if radius <= 0:
         return occ
-    f = occ.astype(np.float32)
-    for axis in (0, 1, 0, 1):
-        f = _box_filter(f, radius, axis)
+    # Closing then opening fills notches first and favours spikes; opening then closing the
+    # reverse: their mean is biased neither way.
+    close_open = _dilate(_erode(_erode(_dilate(occ, radius), radius), radius), radius)
+    open_close = _erode(_dilate(_dilate(_erode(occ, radius), radius), radius), radius)
+    f = 0.5 * (close_open.astype(np.float32) + open_close)
+    for axis in (0, 1, 0, 1):  # half the radius: the box rounds convex corners
+        f = _box_filter(f, max(1, radius // 2), axis)
     return f >= 0.5
+
+
+def _dilate(occ: np.ndarray, r: int) -> np.ndarray:
+    f = _box_filter(_box_filter(occ.astype(np.float32), r, 0), r, 1)
+    return f > 0.5 / (2 * r + 1) ** 2
+
+
+def _erode(occ: np.ndarray, r: int) -> np.ndarray:
+    f = _box_filter(_box_filter(occ.astype(np.float32), r, 0), r, 1)
+    return f > 1 - 0.5 / (2 * r + 1) ** 2
 
 
 def _box_filter(f: np.ndarray, r: int, axis: int) -> np.ndarray:
@@ -204,32 +223,40 @@ def _cell_size(extent: np.ndarray, cell: float, max_cells: int) -> float:
 
 def rasterize_triangles(tri: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Boolean grid ``shape`` whose cell (i, j) is set when its centre (i+.5, j+.5) lies in one
-    of the triangles ``tri`` (F,3,2) given in cell units. Either winding; degenerate ones are
-    skipped. Vectorized over triangles and their bounding-box cells, in bounded chunks."""
-    occ = np.zeros(shape, dtype=bool)
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    area2 = _cross2(b - a, c - a)
-    keep = np.abs(area2) > 1e-12
-    a, b, c, area2 = a[keep], b[keep], c[keep], area2[keep]
-    lo = np.maximum(np.ceil(np.minimum(np.minimum(a, b), c) - 0.5), 0).astype(np.int64)
-    hi = np.minimum(np.floor(np.maximum(np.maximum(a, b), c) - 0.5),
-                    np.array(shape) - 1).astype(np.int64)
-    size = np.maximum(hi - lo + 1, 0)
-    counts = size[:, 0] * size[:, 1]
-    bounds = np.searchsorted(np.cumsum(counts), np.arange(0, counts.sum(), _CHUNK_CELLS), "right")
-    bounds = np.unique(np.concatenate([[0], bounds, [len(counts)]]))
+    of the triangles ``tri`` (F,3,2) given in cell units (either winding; degenerate ones add
+    nothing). Scanline fill: per triangle and cell row, the span of covered centres goes into
+    a difference array (+1 at its first cell, -1 after its last), summed along the rows."""
+    nx, ny = shape
+    y = tri[:, :, 1]
+    row_lo = np.maximum(np.ceil(y.min(axis=1) - 0.5), 0).astype(np.int64)
+    row_hi = np.minimum(np.floor(y.max(axis=1) - 0.5), ny - 1).astype(np.int64)
+    rows = np.maximum(row_hi - row_lo + 1, 0)
+    diff = np.zeros((nx + 1) * ny, dtype=np.int64)
+    bounds = np.searchsorted(np.cumsum(rows), np.arange(0, rows.sum(), _CHUNK_CELLS), "right")
+    bounds = np.unique(np.concatenate([[0], bounds, [len(rows)]]))
     for s, e in zip(bounds[:-1], bounds[1:]):
-        k = np.repeat(np.arange(s, e), counts[s:e])
-        local = np.arange(len(k)) - np.repeat(np.cumsum(counts[s:e]) - counts[s:e], counts[s:e])
-        i = lo[k, 0] + local // np.maximum(size[k, 1], 1)
-        j = lo[k, 1] + local % np.maximum(size[k, 1], 1)
-        p = np.stack([i + 0.5, j + 0.5], axis=1)
-        sgn = np.sign(area2[k])
-        inside = ((_cross2(b[k] - a[k], p - a[k]) * sgn >= 0)
-                  & (_cross2(c[k] - b[k], p - b[k]) * sgn >= 0)
-                  & (_cross2(a[k] - c[k], p - c[k]) * sgn >= 0))
-        occ[i[inside], j[inside]] = True
-    return occ
+        k = np.repeat(np.arange(s, e), rows[s:e])
+        j = row_lo[k] + np.arange(len(k)) - np.repeat(np.cumsum(rows[s:e]) - rows[s:e], rows[s:e])
+        lo, hi = _row_spans(tri[k], j + 0.5)
+        i_lo = np.maximum(np.ceil(lo - 0.5), 0).astype(np.int64)
+        i_hi = np.minimum(np.floor(hi - 0.5), nx - 1).astype(np.int64)
+        ok = i_lo <= i_hi
+        diff += np.bincount(i_lo[ok] * ny + j[ok], minlength=len(diff))
+        diff -= np.bincount((i_hi[ok] + 1) * ny + j[ok], minlength=len(diff))
+    return np.cumsum(diff.reshape(nx + 1, ny), axis=0)[:nx] > 0
+
+
+def _row_spans(tri: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x-extent of each triangle (R,3,2) on the horizontal line at ``y`` (R,); an empty span
+    (lo > hi) where the line misses it."""
+    p, q = tri, np.roll(tri, -1, axis=1)
+    y0, y1, yy = p[..., 1], q[..., 1], y[:, None]
+    crosses = (np.minimum(y0, y1) <= yy) & (yy <= np.maximum(y0, y1)) & (y0 != y1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = p[..., 0] + (yy - y0) * (q[..., 0] - p[..., 0]) / (y1 - y0)
+    lo = np.where(crosses, x, np.inf).min(axis=1)
+    hi = np.where(crosses, x, -np.inf).max(axis=1)
+    return lo, hi
 
 
 def _cross2(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -376,6 +403,7 @@ def _assemble(points, starts, tolerance, min_hole_area, min_part_area, normal, o
               ) -> list[PlanePolygon]:
     """Raw loops -> simplified polygons: holes go to the smallest outer loop containing them."""
     ends = np.r_[starts[1:], len(points)]
+    points = points[_far_start_order(points, starts)]
     areas = loop_areas(points, starts)
     keep = simplify_loops(points, starts, tolerance)
     fitted = fit_loop_edges(points, starts, keep, max_shift=2 * tolerance)
@@ -398,6 +426,18 @@ def _assemble(points, starts, tolerance, min_hole_area, min_part_area, normal, o
                          outer=lift_to_plane(simple[i], normal, offset),
                          holes=[lift_to_plane(h, normal, offset) for h in holes[i]])
             for i in outers]
+
+
+def _far_start_order(points: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Index order that rotates each loop to begin at its point farthest from its first one:
+    an extreme point, so the loop's forced first Douglas-Peucker vertex is a real corner rather
+    than wherever the trace began."""
+    ends = np.r_[starts[1:], len(points)]
+    size = ends - starts
+    loop_of = np.repeat(np.arange(len(starts)), size)
+    far = _segment_argmax(np.linalg.norm(points - points[starts][loop_of], axis=1), starts, ends)
+    local = np.arange(len(points)) - starts[loop_of]
+    return starts[loop_of] + (local + (far - starts)[loop_of]) % size[loop_of]
 
 
 def loop_areas(points: np.ndarray, starts: np.ndarray) -> np.ndarray:
