@@ -69,9 +69,7 @@ class OnlineReconstructor:
         t0 = time.perf_counter()
         self._fuse(depth, K, pose)
         t1 = time.perf_counter()
-        index = self.keyframes
-        provider = self.provider  # the oracle reads the mask of keyframe ``index``
-        kc = compute_cues([color], [depth], [K], lambda c, d, k, index=None: provider(c, d, k, index=index))
+        kc = compute_cues([color], [depth], [K], self._cue_provider(self.keyframes))
         t2 = time.perf_counter()
         (samples,) = training_samples(kc, np.asarray(pose)[None], self.max_depth)
         self.trainer.add_keyframe(samples.points, samples.embeddings, samples.normals)
@@ -81,6 +79,12 @@ class OnlineReconstructor:
         self.keyframes += 1
         self.timings.append(t)
         return t
+
+    def _cue_provider(self, keyframe: int):
+        """The provider called as for keyframe ``keyframe`` of the run (compute_cues numbers the
+        frames it is given from 0; the oracle reads the mask of the keyframe's own index)."""
+        provider = self.provider
+        return lambda color, depth, K, index=None: provider(color, depth, K, index=keyframe)
 
     def _fuse(self, depth, K, pose) -> None:
         p = self.tsdf

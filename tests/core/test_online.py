@@ -202,3 +202,31 @@ def test_online_needs_the_airplanes_method(repo_root, box_room_capture, tmp_path
     proc = _worker(repo_root, box_room_capture, "--out", tmp_path, "--online", "--method", "geometry")
     proc.wait(timeout=60)
     assert proc.returncode == 2 and "--online needs --method airplanes" in proc.stderr.read()
+
+
+def test_reconstructor_gives_each_keyframe_its_index_and_grows_the_volume():
+    from core.cues import make_provider
+    from core.embedding_mlp import MLPParams
+    from core.online.reconstructor import OnlineReconstructor
+
+    base, seen = make_provider("default"), []
+
+    def provider(color, depth, K_, index=None):  # the real provider, recording its index
+        seen.append(index)
+        return base(color, depth, K_, index=index)
+
+    rec = OnlineReconstructor(TSDFParams(voxel_size=0.08), MLPParams(iterations_per_keyframe=2),
+                              provider=provider, grow_margin=0.0)
+    dims = []
+    for pose in camera_path(8)[::2]:
+        depth = render_depth(pose)
+        color = np.dstack([(np.clip(depth / 5, 0, 1) * 255).astype(np.uint8)] * 3)
+        rec.add_keyframe(color, depth, K, pose)
+        dims.append(np.prod(rec.volume.dims))
+    assert seen == [0, 1, 2, 3]
+    assert dims[-1] > dims[0]  # later cameras see beyond the first frame's box
+    assert rec.trainer.iterations == 8
+    update = rec.update()
+    assert update is not None and len(update.track_ids) >= 3
+    assert update.changed_fraction is None  # the first assignment
+    assert sorted(update.track_ids) == list(update.track_ids)
