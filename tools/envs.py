@@ -2,7 +2,8 @@
 
 ``.venv`` holds everything (torch, numpy, scikit-image, OpenCV, bpy, pytest). ``.venv-bpy42``
 holds only bpy 4.2 LTS and pytest, for running the Blender tests on the oldest supported Blender;
-its worker still runs in ``.venv``.
+its worker still runs in ``.venv``. ``.venv-peers`` holds Open3D for the speed benchmark only
+(``tools/speed.py``): a peer measured against, never a dependency of the product.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BPY42 = "bpy==4.2.0"
+# 0.19, not 0.20: 0.20's legacy ScalableTSDFVolume returns an almost empty mesh (shared/PEERS.md).
+OPEN3D_PEER = "open3d-cpu==0.19.0"
 
 
 def _python(venv: Path) -> Path:
@@ -52,6 +55,11 @@ def ensure_main_venv() -> Path:
 
 def ensure_bpy42_venv() -> Path:
     return ensure_venv(".venv-bpy42", [BPY42, "pytest>=8"], interpreter=find_python311())
+
+
+def ensure_peers_venv() -> Path:
+    """``.venv-peers`` with Open3D (CPU build), for ``python -m core speed --peer-python``."""
+    return ensure_venv(".venv-peers", [OPEN3D_PEER], interpreter=find_python311())
 
 
 def find_python311() -> str:

@@ -1,0 +1,67 @@
+"""The product's stages as the speed benchmark calls them: each a plain call on preloaded inputs,
+with the pipeline's defaults (core/config.py), so a timing measures the stage and nothing else."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..airplanes_method import AirplanesParams, KeyframeCues, compute_cues, training_samples
+from ..config import ReconstructionConfig
+from ..cues import make_provider
+from ..embedding_mlp import EmbeddingTrainer, MLPParams, fit_offline
+from ..grouping import group_planes
+from ..meshing import Mesh, extract_mesh
+from ..pipeline import grouping_params
+from ..tsdf import TSDFParams, TSDFVolume, fuse_tsdf
+from .inputs import Frames
+
+
+def tsdf_params(voxel: float, threads: int | None = 1,
+                config: ReconstructionConfig | None = None) -> TSDFParams:
+    """The pipeline's TSDF parameters at ``voxel`` metres; ``threads`` None = torch's default."""
+    c = config or ReconstructionConfig()
+    return TSDFParams(voxel_size=voxel, trunc_voxels=c.trunc_voxels, max_depth=c.max_depth,
+                      weight_cap=c.weight_cap, cpu_threads=threads)
+
+
+def fuse(frames: Frames, params: TSDFParams) -> TSDFVolume:
+    d = frames.depth
+    return fuse_tsdf(d.depths, d.Ks, d.poses, params, device="cpu")
+
+
+def mesh(volume: TSDFVolume) -> Mesh:
+    return extract_mesh(volume)
+
+
+def cues(frames: Frames, config: ReconstructionConfig | None = None) -> KeyframeCues:
+    """The default (training-free) 2-D cues of every frame."""
+    if frames.colors is None:
+        raise ValueError(f"{frames.capture.root}: the frames were loaded without colour")
+    provider = make_provider((config or ReconstructionConfig()).cues)
+    return compute_cues(frames.colors, frames.depth.depths, frames.depth.Ks, provider)
+
+
+def mlp_params(config: ReconstructionConfig | None = None) -> MLPParams:
+    c = config or ReconstructionConfig()
+    return MLPParams(offline_iterations=c.mlp_iterations, offline_frames=c.mlp_frames,
+                     n_frequencies=c.mlp_frequencies, max_depth=c.max_depth, seed=c.seed)
+
+
+def mlp_fit(kc: KeyframeCues, frames: Frames, config: ReconstructionConfig | None = None
+            ) -> EmbeddingTrainer:
+    """The per-scene MLP fitted with the offline schedule, as the pipeline does."""
+    p = AirplanesParams(max_depth=(config or ReconstructionConfig()).max_depth)
+    return fit_offline(training_samples(kc, frames.depth.poses, p.max_depth), mlp_params(config))
+
+
+def group(m: Mesh, embeddings: np.ndarray | None = None,
+          config: ReconstructionConfig | None = None) -> np.ndarray:
+    """Geometry-only grouping (``embeddings`` None) or the embedding RANSAC, CPU."""
+    params = grouping_params(config or ReconstructionConfig())
+    return group_planes(m.vertices, m.normals, m.edges,
+                        method="geometry" if embeddings is None else "embedding",
+                        embeddings=embeddings, params=params, device="cpu")
+
+
+def plane_count(labels: np.ndarray) -> int:
+    return int(labels.max()) + 1 if len(labels) and labels.max() >= 0 else 0
