@@ -47,19 +47,34 @@ def _bin_means(x: torch.Tensor, cell: float) -> tuple[torch.Tensor, torch.Tensor
     return sums / counts[:, None].to(x.dtype), counts
 
 
+def _sq_dist(a: torch.Tensor, b: torch.Tensor, b_sq: torch.Tensor) -> torch.Tensor:
+    """(A, B) squared distances: one addmm (faster than ``torch.cdist`` at these sizes)."""
+    return torch.addmm(b_sq[None, :], a, b.T, alpha=-2.0).add_((a * a).sum(1, keepdim=True))
+
+
+def _window_mass(seeds: torch.Tensor, support: torch.Tensor, support_sq: torch.Tensor,
+                 weight: torch.Tensor, bandwidth: float) -> torch.Tensor:
+    """(S, B) weights of the support inside each seed's window."""
+    return (_sq_dist(seeds, support, support_sq) < bandwidth * bandwidth).to(support.dtype) * weight
+
+
 def _shift(seeds: torch.Tensor, support: torch.Tensor, weight: torch.Tensor, bandwidth: float,
            iterations: int, tol: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Flat-kernel mean-shift of ``seeds``; returns the modes and their window weights."""
+    """Flat-kernel mean-shift of ``seeds``; returns the modes and their window weights. Seeds
+    that have converged (moved less than ``tol`` bandwidths) stop being shifted."""
+    seeds = seeds.clone()
+    support_sq = (support * support).sum(1)
+    active = torch.arange(len(seeds))
     for _ in range(iterations):
-        inside = (torch.cdist(seeds, support) < bandwidth).to(support.dtype) * weight
-        mass = inside.sum(1)
-        new = torch.where(mass[:, None] > 0, inside @ support / mass.clamp(min=1e-12)[:, None], seeds)
-        moved = float((new - seeds).norm(dim=1).max())
-        seeds = new
-        if moved < tol * bandwidth:
+        s = seeds[active]
+        inside = _window_mass(s, support, support_sq, weight, bandwidth)
+        mass = inside.sum(1, keepdim=True)
+        new = torch.where(mass > 0, inside @ support / mass.clamp(min=1e-12), s)
+        seeds[active] = new
+        active = active[(new - s).norm(dim=1) >= tol * bandwidth]
+        if len(active) == 0:
             break
-    mass = ((torch.cdist(seeds, support) < bandwidth).to(support.dtype) * weight).sum(1)
-    return seeds, mass
+    return seeds, _window_mass(seeds, support, support_sq, weight, bandwidth).sum(1)
 
 
 def _suppress(modes: torch.Tensor, mass: torch.Tensor, bandwidth: float) -> torch.Tensor:
@@ -79,8 +94,9 @@ def _suppress(modes: torch.Tensor, mass: torch.Tensor, bandwidth: float) -> torc
 def nearest(points: torch.Tensor, centres: torch.Tensor, chunk: int = 65536) -> torch.Tensor:
     """Index (N,) of the nearest of ``centres`` (M, C) for each of ``points`` (N, C)."""
     out = torch.empty(len(points), dtype=torch.int64)
+    centres_sq = (centres * centres).sum(1)
     for s in range(0, len(points), chunk):
-        out[s:s + chunk] = torch.cdist(points[s:s + chunk], centres).argmin(1)
+        out[s:s + chunk] = _sq_dist(points[s:s + chunk], centres, centres_sq).argmin(1)
     return out
 
 
