@@ -59,7 +59,14 @@ on the benchmark's ``val`` split with the real grouping.
 
 CPU cost per iteration (16 frames x 400 pixels, 1 thread, CPU time on the shared dev machine):
 pair masks ~10 ms, MLP forward+backward ~17 ms, loss ~17 ms (75 ms with plain autograd).
-``num_threads=1`` is several times faster than 2 threads when the 2 cores are contended.
+Threads: the ops are small (~2.5 M elements), so torch's intra-op threads synchronise every few
+milliseconds, and when other jobs share the 2 cores two threads wait on each other: 100
+iterations x 16 frames of 40 RedKitchen keyframes took 44 s with 2 threads against 10-18 s with
+one at load average 6-7, and a whole reconstruction's MLP went from 4 s to 16-28 s when other
+work started. On a quiet machine 2 threads are faster (2.7 s against 4.7 s). The default is one
+thread (``num_threads=1``): a bounded cost on a shared machine, and one thread count, so the same
+weights, wherever it runs. (A second Python thread that builds the next iteration's pair masks
+while the current one trains gave the same weights but was 20% slower at load 6: not kept.)
 
 Memory: each keyframe keeps at most ``pool_per_frame`` (default 16,384) of its valid pixels, drawn
 at random once (seeded), in one flat buffer with per-frame offsets.
@@ -106,7 +113,7 @@ class MLPParams:
     # Engineering.
     pool_per_frame: int | None = 16384
     embed_chunk: int = 65536
-    num_threads: int | None = None  # torch threads while fitting (None: leave torch's setting)
+    num_threads: int | None = 1  # torch intra-op threads while fitting (None: torch's setting)
     seed: int = 0
     device: str = "cpu"
 

@@ -164,23 +164,22 @@ def stages_section(frames: Frames, peer: Open3DPeer | None, voxel: float, repeat
 
 
 def mvs_rows(frames: Frames, repeats: int, n_refs: int = 8) -> list[dict]:
-    """Multi-view stereo alone (core/mvs, another engineer's), if it is there and runs."""
+    """Multi-view stereo alone (core/mvs, another engineer's) on the first ``n_refs`` keyframes,
+    sources among the keyframes, at the pipeline's MVS width; skipped (with why) if it is not
+    there or fails."""
     try:
-        import numpy as np
-
-        from ..mvs.stereo import stereo_depths, to_grey
+        from ..mvs.capture_depth import capture_mvs
     except ImportError as exc:
         return [{"stage": "multi-view stereo", "skipped": f"core/mvs not available ({exc})"}]
-    images = {i: to_grey(c) for i, c in enumerate(frames.colors)}
-    refs = np.arange(min(n_refs, len(images)))
-    d = frames.depth
-    try:
-        t = timed(lambda: stereo_depths(images, d.Ks, d.poses, refs), max(1, min(repeats, 3)))
-    except Exception as exc:  # another engineer's work in progress: report, do not fail
+    width = getattr(ReconstructionConfig(), "mvs_width", 256)
+    keep = list(range(min(n_refs, len(frames))))
+    try:  # slow: one warm-up-free run unless more are asked for
+        t = timed(lambda: capture_mvs(frames.capture, keep, width), max(1, min(repeats, 2)), 0)
+    except Exception as exc:  # another engineer's work in progress: report it, do not fail
         return [{"stage": "multi-view stereo", "skipped": f"{type(exc).__name__}: {exc}"}]
-    h, w = next(iter(images.values())).shape
-    return [{"stage": f"multi-view stereo ({len(refs)} keyframes, {w}x{h})", **t.to_dict(),
-             "per_keyframe_s": t.median / len(refs)}]
+    w, h = t.result[2]
+    return [{"stage": f"multi-view stereo ({len(keep)} keyframes, {w}x{h})", **t.to_dict(),
+             "per_keyframe_s": t.median / len(keep)}]
 
 
 def quality_section(scenes: list[Path], peer: Open3DPeer | None, voxel: float, repeats: int,
