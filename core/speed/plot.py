@@ -25,6 +25,14 @@ def _text(img, s: str, xy, scale=0.4, color=(0, 0, 0)) -> None:
     cv2.putText(img, s, (int(xy[0]), int(xy[1])), FONT, scale, color, 1, cv2.LINE_AA)
 
 
+def _nice_ticks(hi: float, n: int = 4) -> list[float]:
+    """0, step, 2 step, ... <= hi with step 1, 2 or 5 times a power of ten."""
+    raw = max(hi, 1e-9) / n
+    mag = 10 ** math.floor(math.log10(raw))
+    step = next(m * mag for m in (1, 2, 5, 10) if m * mag >= raw)
+    return [k * step for k in range(int(hi / step) + 1)]
+
+
 def _panel(img, x0: int, title: str, xs_max: float, y_lo: float, y_hi: float, log: bool,
            series: list[tuple[str, tuple, list[tuple[float, float]]]], ylabel: str) -> None:
     left, top, right, bottom = MARGIN
@@ -37,13 +45,13 @@ def _panel(img, x0: int, title: str, xs_max: float, y_lo: float, y_hi: float, lo
     _text(img, title, (px0, py0 - 10), 0.45)
     _text(img, ylabel, (x0 + 4, py0 - 10))
     ticks = [10.0 ** k for k in range(math.floor(lo), math.ceil(hi) + 1)] if log else \
-        list(np.linspace(y_lo, y_hi, 5))
+        _nice_ticks(y_hi)
     for t in ticks:
         _, y = to_px(0, t)
         if py0 - 1 <= y <= py1 + 1:
             cv2.line(img, (px0, int(y)), (px1, int(y)), (225, 225, 225), 1)
             _text(img, f"{t:g}", (x0 + 8, y + 4))
-    for t in np.linspace(0, xs_max, 5):
+    for t in _nice_ticks(xs_max):
         x, _ = to_px(t, y_lo)
         _text(img, f"{t:.0f}", (x - 8, py1 + 16))
     _text(img, "frames", ((px0 + px1) / 2 - 20, py1 + 34))
