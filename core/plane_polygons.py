@@ -31,6 +31,8 @@ import numpy as np
 
 # Rasterization works through triangles in chunks of at most this many candidate cells.
 _CHUNK_CELLS = 1 << 22
+# Relative area error above which mesh_polygons retries with less smoothing.
+_AREA_RTOL = 0.01
 
 
 @dataclass
@@ -125,6 +127,8 @@ def mesh_polygons(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, o
     - ``smooth_radius`` (m, default ``2 * tolerance``): the occupancy is smoothed over about
       this distance before tracing (:func:`smooth_occupancy`), so spikes, notches and sawtooth
       of a TSDF mesh's voxel scale vanish (at 2 cm, those of a 4 cm TSDF); 0 turns it off.
+      Where that changes the area by more than 1% (a narrow plane), the radius is halved
+      until it does not (down to 0), keeping the closest result.
     - ``cell_size`` (m, default ``tolerance / 4``): raster cell; coarsened when the plane's
       extent would need more than ``max_cells`` cells.
     Vertices off the plane are projected onto it."""
@@ -143,12 +147,28 @@ def mesh_polygons(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, o
     margin = 1 + 2 * radius  # empty cells all round, also after smoothing
     origin = lo - margin * cell
     shape = tuple((np.ceil(extent / cell).astype(np.int64) + 2 * margin + 1).tolist())
-    occ = smooth_occupancy(rasterize_triangles((tri - origin) / cell, shape), radius)
-    points, starts = trace_loops(occ)
-    if len(starts) == 0:
-        return []
-    points = points * cell + origin
-    return _assemble(points, starts, tolerance, min_hole_area, min_part_area, normal, offset)
+    raw = rasterize_triangles((tri - origin) / cell, shape)
+    raw_area = float(raw.sum()) * cell * cell
+    best, best_err = [], np.inf
+    # Smoothing eats planes narrower than its radius: halve it until the area is within 1%
+    # of the traced mesh's, and keep the closest try.
+    for r in _halvings(radius):
+        points, starts = trace_loops(smooth_occupancy(raw, r))
+        polys = (_assemble(points * cell + origin, starts, tolerance, min_hole_area,
+                           min_part_area, normal, offset) if len(starts) else [])
+        err = abs(sum(p.area() for p in polys) - raw_area) / max(raw_area, 1e-300)
+        if err < best_err:
+            best, best_err = polys, err
+        if err <= _AREA_RTOL:
+            break
+    return best
+
+
+def _halvings(radius: int) -> list[int]:
+    out = [radius]
+    while out[-1] > 0:
+        out.append(out[-1] // 2)
+    return out
 
 
 def smooth_occupancy(occ: np.ndarray, radius: int) -> np.ndarray:

@@ -217,6 +217,13 @@ def test_parts_holes_and_tiny_holes():
     assert len(kept[0].holes) == 2
 
 
+def test_a_narrow_plane_survives_the_smoothing():
+    """A 6 cm strip (a shelf edge): the default smoothing would erase it, a smaller one not."""
+    v, f = grid((0, 0, 0), (2, 0, 0), (0, 0.06, 0), 51, 4)
+    (poly,) = mesh_polygons(v, f, (0, 0, 1), 0.0)
+    assert poly.area() == pytest.approx(0.12, rel=0.01) and len(poly.outer) <= 6
+
+
 def test_bow_tie_triangles_make_two_parts():
     v = np.array([[0, 0, 0], [0.5, 0, 0], [0.5, 0.5, 0], [1, 0.5, 0], [1, 1, 0], [0.5, 1, 0.0]])
     f = np.array([[0, 1, 2], [2, 3, 4], [2, 4, 5]])  # vertex 2 joins them at one point
