@@ -54,7 +54,11 @@ class ReconstructionConfig:
     follow: bool = False
     idle_timeout: float = 10.0
     meanshift_bandwidth: float = 0.25
-    online_mlp_frames: int | None = None  # frames per MLP iteration; None: the paper's 50
+    # Tuned on val (4 scenes): 8 frames per MLP iteration (the paper: up to 50) was as good or
+    # better and 6x cheaper; merging mean-shift planes whose median embeddings are within 0.5
+    # (r_e; RANSAC keeps the paper's 0.2) lowered VOI on every scene.
+    online_mlp_frames: int | None = 8  # None: the paper's schedule (all below 50, 10 + 40)
+    meanshift_merge_distance: float = 0.5
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -77,8 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
     online.add_argument("--idle-timeout", type=float, default=d.idle_timeout,
                         help="with --follow: stop after this many seconds without a new frame")
     online.add_argument("--meanshift-bandwidth", type=float, default=d.meanshift_bandwidth)
-    online.add_argument("--online-mlp-frames", type=int, default=None,
-                        help="frames per MLP iteration (default: the paper's schedule, up to 50)")
+    online.add_argument("--online-mlp-frames", type=int, default=d.online_mlp_frames,
+                        help="frames per MLP iteration (0: the paper's schedule, up to 50)")
+    online.add_argument("--meanshift-merge-distance", type=float,
+                        default=d.meanshift_merge_distance,
+                        help="merge mean-shift planes whose median embeddings are this close")
     return p
 
 
@@ -94,7 +97,8 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         merge_embedding_distance=args.merge_embedding_distance, device=args.device,
         online=args.online, online_every=args.online_every, follow=args.follow,
         idle_timeout=args.idle_timeout, meanshift_bandwidth=args.meanshift_bandwidth,
-        online_mlp_frames=args.online_mlp_frames)
+        online_mlp_frames=args.online_mlp_frames or None,
+        meanshift_merge_distance=args.meanshift_merge_distance)
 
 
 def main(argv: list[str]) -> int:

@@ -67,8 +67,10 @@ def _reconstructor(config: ReconstructionConfig, provider, device: str) -> Onlin
         n = max(2, int(config.online_mlp_frames))
         mlp.all_frames_below, mlp.recent_frames = n, max(1, n // 5)
         mlp.older_frames = n - mlp.recent_frames
+    grouping = grouping_params(config)
+    grouping.merge_embedding_distance = config.meanshift_merge_distance
     planes = OnlinePlaneParams(meanshift=MeanShiftParams(bandwidth=config.meanshift_bandwidth),
-                               grouping=grouping_params(config))
+                               grouping=grouping)
     return OnlineReconstructor(tsdf, mlp, planes, provider, device, config.max_depth)
 
 
