@@ -118,7 +118,7 @@ def _check_result(folder: Path, partial: bool) -> dict:
 
 
 def test_online_run_writes_partials_atomically_and_a_final_result(repo_root, box_room_capture,
-                                                                   tmp_path):
+                                                                   tmp_path, capsys):
     out = tmp_path / "out"
     seen = []
 
@@ -146,6 +146,15 @@ def test_online_run_writes_partials_atomically_and_a_final_result(repo_root, box
     assert {"fusion", "cues", "mlp", "mesh", "clustering", "total"} <= set(online["summary_ms"])
     changed = [u["changed_fraction"] for u in online["label_stability"]["updates"]]
     assert changed[0] is None and all(0 <= c <= 1 for c in changed[1:])
+    # The timing table: every stage, median and p95 over the 6 keyframes, beside the paper's.
+    from core.online.timing import main as timing_main
+
+    assert timing_main([str(out)]) == 0
+    table = capsys.readouterr().out
+    mlp_row = next(line for line in table.splitlines() if line.startswith("| mlp |"))
+    cells = [c.strip() for c in mlp_row.strip("|").split("|")]
+    median_ms = np.median([k["mlp"] for k in online["keyframe_seconds"]]) * 1000
+    assert float(cells[1]) == pytest.approx(median_ms, abs=0.06) and cells[4] == "61"
 
 
 def _copy_frames(src: Path, dst: Path, n: int, delay: float) -> None:
