@@ -101,16 +101,51 @@ def _line_coords(v: np.ndarray, p0: np.ndarray, t: np.ndarray) -> tuple[np.ndarr
 
 def _snap_polygon(poly: PlanePolygon, lines: list[_Line], polygons: list[PlanePolygon],
                   max_gap: float, cos_parallel: float) -> PlanePolygon:
+    """``poly`` moved onto all its lines if it stays simple; else onto the largest set of them,
+    taken greedily nearest first, that keeps it simple."""
     if not lines:
         return poly
+    lines = _merge_same_lines(lines)
+    snapped = _snapped(poly, lines, polygons, max_gap, cos_parallel)
+    if snapped is not None or len(lines) < 2:
+        return snapped or poly
+    chosen: list[_Line] = []
+    best = poly
+    for line in sorted(lines, key=lambda ln: _gap_to(poly, ln)):
+        trial = _snapped(poly, chosen + [line], polygons, max_gap, cos_parallel)
+        if trial is not None:
+            chosen.append(line)
+            best = trial
+    return best
+
+
+def _snapped(poly, lines, polygons, max_gap, cos_parallel) -> PlanePolygon | None:
     loops = [_snap_loop(loop, poly, lines, polygons, max_gap, cos_parallel)
              for loop in [poly.outer, *poly.holes]]
     if any(loop is None for loop in loops):
-        return poly
+        return None
     u, v = plane_basis(poly.normal)
     if not loops_are_simple([np.stack([x @ u, x @ v], axis=1) for x in loops]):
-        return poly
+        return None
     return PlanePolygon(normal=poly.normal, offset=poly.offset, outer=loops[0], holes=loops[1:])
+
+
+def _merge_same_lines(lines: list[_Line]) -> list[_Line]:
+    """One line per neighbouring plane (a plane of several polygons gives the same line for
+    each), covering the union of their stretches."""
+    merged: dict[tuple, _Line] = {}
+    for ln in lines:
+        key = (*ln.p0.tolist(), *ln.t.tolist())
+        if key in merged:
+            m = merged[key]
+            merged[key] = _Line(m.j, m.p0, m.t, min(m.lo, ln.lo), max(m.hi, ln.hi))
+        else:
+            merged[key] = ln
+    return list(merged.values())
+
+
+def _gap_to(poly: PlanePolygon, line: _Line) -> float:
+    return float(_line_coords(poly.outer, line.p0, line.t)[1].min())
 
 
 def _snap_loop(loop: np.ndarray, poly: PlanePolygon, lines: list[_Line],
@@ -144,6 +179,13 @@ def _snap_loop(loop: np.ndarray, poly: PlanePolygon, lines: list[_Line],
         j = np.array([line.j for line in lines])
         out[corner] = _corner_points(poly, j[first[corner]], j[second[corner]], polygons)
     out -= (out @ poly.normal + poly.offset)[:, None] * poly.normal  # exactly on its plane
+    # Inside a run of vertices on one line only the run's ends matter; the others, moved onto
+    # the line from a jagged border, could double back along it.
+    def lies_on(idx: np.ndarray, k: np.ndarray) -> np.ndarray:
+        return (moved[idx] & (first[idx] == k)) | (corner[idx] & (second[idx] == k))
+    idx = np.arange(len(loop))
+    inner = moved & ~corner & lies_on(np.roll(idx, 1), first) & lies_on(np.roll(idx, -1), first)
+    out = out[~inner]
     keep = np.linalg.norm(out - np.roll(out, 1, axis=0), axis=1) > 1e-9
     out = out[keep]
     return out if len(out) >= 3 else None

@@ -123,6 +123,18 @@ def test_side_edges_do_not_collapse_onto_the_line():
     np.testing.assert_allclose(floor2.outer, floor.outer, atol=1e-12)
 
 
+def test_a_jagged_border_folded_onto_the_line_stays_simple():
+    """Bottom vertices whose projections on the floor line double back (0.6 then 0.5): only
+    the run's ends are kept, so the wall does not overlap itself along the line."""
+    floor = rect((-0.5, 0, 0), (2, 0, 0), (0, 2, 0))
+    xz = np.array([[0, 0.05], [0.6, 0.03], [0.5, 0.06], [1, 0.04], [1, 1], [0, 1]])
+    wall = PlanePolygon(normal=np.array([0, -1.0, 0]), offset=0.0,
+                        outer=np.stack([xz[:, 0], np.zeros(6), xz[:, 1]], axis=1), holes=[])
+    _, closed = close_gaps([floor, wall])
+    np.testing.assert_allclose(closed.outer, [[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]],
+                               atol=1e-12)
+
+
 def test_parallel_far_and_shallow_planes_are_left_alone():
     floor = rect((0, 0, 0), (2, 0, 0), (0, 2, 0))
     shelf = rect((0, 0, 0.05), (1, 0, 0), (0, 1, 0))  # parallel, 5 cm above
