@@ -13,6 +13,7 @@ COMMANDS = {
     "reconstruct": ("core.reconstruct_cli", "reconstruct planes from a capture"),
     "synth": ("core.synth.cli", "generate a synthetic room with ground-truth planes"),
     "evaluate": ("core.evaluate.cli", "score a result against ground truth"),
+    "evaluate-depth": ("core.evaluate.depth_cli", "score multi-view stereo depth against GT"),
     "benchmark": ("core.benchmark.cli", "run methods over a split of synthetic scenes"),
     "polygons": ("core.polygons_cli", "clean plane polygons of a result folder, as JSON"),
     "speed": ("core.speed.cli", "time the stages against Open3D on the same inputs"),

@@ -12,6 +12,9 @@ from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 METHODS = ("airplanes", "geometry", "airplanes-fused")
 CUES = ("default", "oracle", "learned")
 UP_AXES = ("auto", "+x", "-x", "+y", "-y", "+z", "-z")
+# sensor: the capture's depth images; mvs: multi-view stereo from the colour images (core/mvs);
+# auto: sensor when every frame has depth, else mvs.
+DEPTH_SOURCES = ("auto", "sensor", "mvs")
 
 
 @dataclass
@@ -47,6 +50,12 @@ class ReconstructionConfig:
     # Metres per capture unit (COLMAP and NeRF captures without depth have an arbitrary scale).
     scale: float = 1.0
     device: str = "auto"
+    # Depth source and multi-view stereo working width (NOTES.md step 1: 256x192 outputs).
+    depth: str = "auto"
+    mvs_width: int = 256
+    # AirPlanes methods: voxels whose fused planar probability is below this are left out of the
+    # mesh (NOTES.md step 2); 0 keeps everything.
+    planar_threshold: float = 0.25
     # Online mode (core/online): planes every ``online_every`` keyframes by mean-shift
     # (NOTES.md step 6); ``follow`` waits for new frames until ``idle_timeout`` s pass without one.
     online: bool = False

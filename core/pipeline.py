@@ -15,9 +15,9 @@ from . import __version__
 from .capture import Capture
 from .colors import plane_colors
 from .config import ReconstructionConfig
-from .errors import EmptyResultError, MemoryBudgetError
+from .errors import CaptureError, EmptyResultError, MemoryBudgetError
 from .gravity import capture_up, plane_kinds, z_up_alignment
-from .images import depth_intrinsics, load_color_for_depth, load_depth, working_size
+from .images import depth_intrinsics, load_color, load_color_for_depth, load_depth, working_size
 from .keyframes import select_keyframes
 from .output import ResultWriter
 from .plyio import write_ply
@@ -36,6 +36,7 @@ class DepthFrames:
     Ks: np.ndarray  # (N, 3, 3)
     poses: np.ndarray  # (N, 4, 4) camera-to-world
     names: list[str]
+    color_camera: bool = False  # depth in the colour camera's pixels (MVS), not the depth sensor's
 
 
 def resolve_device(name: str) -> str:
@@ -48,14 +49,27 @@ def resolve_device(name: str) -> str:
     return name
 
 
-def load_keyframe_depth(capture: Capture, config: ReconstructionConfig, progress=None) -> DepthFrames:
-    """Sensor depth of every frame of ``capture`` at the working resolution."""
-    if not capture.has_depth:
-        raise EmptyResultError(
-            f"{capture.root}: the capture has no depth images; depth from colour images alone "
-            "(multi-view stereo) is not available yet")
-    size = working_size(capture.frames[0], config.max_width)
-    n = len(capture.frames)
+def depth_source(capture: Capture, requested: str) -> str:
+    """"sensor" or "mvs" for ``requested`` (auto: sensor when every frame has depth)."""
+    if requested == "auto":
+        return "sensor" if capture.has_depth else "mvs"
+    if requested == "sensor" and not capture.has_depth:
+        missing = next(f.name for f in capture.frames if f.depth_path is None)
+        raise CaptureError(
+            f"{capture.root}: --depth sensor, but frame {missing} has no depth image; use "
+            "--depth mvs (or auto) to compute depth from the colour images")
+    return requested
+
+
+def load_keyframe_depth(capture: Capture, keep: list[int], config: ReconstructionConfig,
+                        progress=None, device: str = "cpu") -> DepthFrames:
+    """Depth of the keyframes ``keep`` of ``capture`` at the working resolution: the sensor's,
+    or multi-view stereo's (from all frames' colour) per ``config.depth``."""
+    if depth_source(capture, config.depth) == "mvs":
+        return mvs_keyframe_depth(capture, keep, config, progress, device)
+    keyframes = capture.subset(keep)
+    size = working_size(keyframes.frames[0], config.max_width)
+    n = len(keyframes.frames)
     need = n * size[0] * size[1] * 4
     budget = (config.memory_budget_gib or 8.0) * 2**30
     if need > budget / 2:
@@ -64,12 +78,25 @@ def load_keyframe_depth(capture: Capture, config: ReconstructionConfig, progress
             "lower --max-keyframes or --max-width")
     depths = np.empty((n, size[1], size[0]), np.float32)
     Ks = np.empty((n, 3, 3))
-    for i, frame in enumerate(capture.frames):  # one image file per step
-        depths[i] = load_depth(capture, frame, size)
+    for i, frame in enumerate(keyframes.frames):  # one image file per step
+        depths[i] = load_depth(keyframes, frame, size)
         Ks[i] = depth_intrinsics(frame, size)
         if progress is not None and i % 8 == 0:
             progress.update(i / n, f"depth {i + 1}/{n}")
-    return DepthFrames(depths, Ks, capture.poses(), [f.name for f in capture.frames])
+    return DepthFrames(depths, Ks, keyframes.poses(), [f.name for f in keyframes.frames])
+
+
+def mvs_keyframe_depth(capture: Capture, keep: list[int], config: ReconstructionConfig,
+                       progress=None, device: str = "cpu") -> DepthFrames:
+    from .mvs.capture_depth import capture_mvs
+
+    budget = None if config.memory_budget_gib is None else int(config.memory_budget_gib * 2**30)
+    result, Ks, _ = capture_mvs(capture, keep, config.mvs_width, device, budget,
+                                None if progress is None else progress.update)
+    if progress is not None:
+        progress.extra["mvs"] = result.seconds
+    return DepthFrames(result.depths, Ks, capture.poses()[keep],
+                       [capture.frames[i].name for i in keep], color_camera=True)
 
 
 def reconstruct(capture_path: str | Path, out_dir: str | Path, config: ReconstructionConfig,
@@ -89,24 +116,20 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
                                 config.keyframe_rotation_deg, config.max_keyframes)
         keyframes = capture.subset(keep)
 
-        progress.stage("depth", "loading depth")
-        frames = load_keyframe_depth(keyframes, config, progress)
+        progress.stage("depth", f"depth ({depth_source(capture, config.depth)})")
+        frames = load_keyframe_depth(capture, keep, config, progress, device)
 
-        cues = None
+        cues = provider = None
         if config.method != "geometry":
             progress.stage("cues", f"2-D plane cues ({config.cues})")
             cues, provider = keyframe_cues(keyframes, frames, config, progress)
 
         progress.stage("fusion", "fusing depth into the TSDF")
-        features = None
-        if config.method == "airplanes-fused":
-            from .airplanes_method import fused_embedding_channels
-
-            features = fused_embedding_channels(None, frames.depths, frames.Ks, provider, cues=cues)
-        volume = fuse(frames, config, device, features, progress)
+        volume = fuse(frames, config, device, fusion_channels(frames, cues, provider, config),
+                      progress)
 
         progress.stage("mesh", "extracting the mesh")
-        mesh = extract_mesh(volume)
+        mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config))
         del volume
 
         embeddings = None
@@ -133,6 +156,26 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         writer.commit()
     progress.done(str(out_dir), summary)
     return summary
+
+
+def fusion_channels(frames: DepthFrames, cues, provider, config: ReconstructionConfig):
+    """TSDF feature channels: for airplanes-fused the planar probability and the per-pixel
+    embedding, for airplanes the planar probability when ``planar_threshold`` > 0, else None."""
+    if config.method == "geometry" or (config.method == "airplanes" and config.planar_threshold <= 0):
+        return None
+    from .airplanes_method import fused_embedding_channels
+
+    channels = "all" if config.method == "airplanes-fused" else "planar"
+    return fused_embedding_channels(None, frames.depths, frames.Ks, provider, cues=cues,
+                                    channels=channels, lazy=True)
+
+
+def planar_keep_mask(volume, config: ReconstructionConfig):
+    """Voxels whose fused planar probability (feature channel 0) reaches the threshold (NOTES.md
+    step 2), for the AirPlanes methods; None keeps every voxel."""
+    if config.method == "geometry" or config.planar_threshold <= 0 or volume.n_features == 0:
+        return None
+    return volume.feature_channel(0) >= config.planar_threshold
 
 
 def grouping_params(config: ReconstructionConfig):
@@ -166,7 +209,8 @@ def keyframe_cues(keyframes: Capture, frames: DepthFrames, config: Reconstructio
     else:
         provider = make_provider(config.cues, weights=config.weights)
     size = (frames.depths.shape[2], frames.depths.shape[1])
-    colors = [load_color_for_depth(f, size) for f in keyframes.frames]
+    load = load_color if frames.color_camera else load_color_for_depth
+    colors = [load(f, size) for f in keyframes.frames]
     return compute_cues(colors, frames.depths, frames.Ks, provider, progress=progress.update), provider
 
 

@@ -11,7 +11,7 @@ import signal
 import sys
 import traceback
 
-from .config import CUES, METHODS, UP_AXES, ReconstructionConfig
+from .config import CUES, DEPTH_SOURCES, METHODS, UP_AXES, ReconstructionConfig
 from .errors import AirPlanesError
 from .progress import Progress
 
@@ -66,6 +66,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="metres per capture unit (for captures whose poses are not metric)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=d.device)
+    p.add_argument("--depth", choices=DEPTH_SOURCES, default=d.depth,
+                   help="sensor: the capture's depth images; mvs: multi-view stereo from the "
+                        "colour images; auto: sensor when the capture has depth, else mvs")
+    p.add_argument("--mvs-width", type=int, default=d.mvs_width,
+                   help="multi-view stereo working width, pixels (height keeps the aspect ratio)")
+    p.add_argument("--planar-threshold", type=float, default=d.planar_threshold,
+                   help="AirPlanes methods: leave voxels with fused planar probability below "
+                        "this out of the mesh (0 keeps everything)")
     online = p.add_argument_group("online mode (core/online)")
     online.add_argument("--online", action="store_true",
                         help="incremental: keyframes in order, planes by mean-shift, a partial "
@@ -95,6 +103,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames,
         mlp_frequencies=args.mlp_frequencies, embedding_radius=args.embedding_radius,
         merge_embedding_distance=args.merge_embedding_distance, device=args.device,
+        depth=args.depth, mvs_width=args.mvs_width, planar_threshold=args.planar_threshold,
         online=args.online, online_every=args.online_every, follow=args.follow,
         idle_timeout=args.idle_timeout, meanshift_bandwidth=args.meanshift_bandwidth,
         online_mlp_frames=args.online_mlp_frames or None,

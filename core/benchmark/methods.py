@@ -53,6 +53,17 @@ METHODS: dict[str, Method] = {m.name: m for m in [
            "AirPlanes with ground-truth instance masks as the 2-D cues (upper bound)"),
     Method("airplanes-oracle-noisy", ("--method", "airplanes", "--cues", "oracle"), "noisy",
            "the upper bound on noisy depth"),
+    Method("airplanes-planar0", ("--method", "airplanes", "--planar-threshold", "0"), "clean",
+           "AirPlanes without the planar-probability channel (every voxel meshed)", default=False),
+    Method("geometry-mvs", ("--method", "geometry", "--depth", "mvs"), "clean",
+           "geometry-only RANSAC on multi-view stereo depth from the colour images alone",
+           default=False),
+    Method("airplanes-mvs", ("--method", "airplanes", "--depth", "mvs"), "clean",
+           "AirPlanes on multi-view stereo depth from the colour images alone", default=False),
+    Method("airplanes-mvs-planar0",
+           ("--method", "airplanes", "--depth", "mvs", "--planar-threshold", "0"), "clean",
+           "AirPlanes on multi-view stereo depth without the planar-probability channel",
+           default=False),
 ]}
 
 

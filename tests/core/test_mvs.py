@@ -1,0 +1,189 @@
+"""Multi-view stereo (core/mvs) on an analytic textured room corner with exact depth, and the
+worker's --depth and --planar-threshold options (real `python -m core reconstruct` runs)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from core.errors import MemoryBudgetError
+from core.evaluate.depth import depth_metrics
+from core.mvs.neighbours import select_sources
+from core.mvs.params import MVSParams
+from core.mvs.stereo import stereo_depths
+from core.mvs.sweep import choose_chunk
+
+SIZE = (128, 96)
+K = np.array([[100.0, 0, 63.5], [0, 100.0, 47.5], [0, 0, 1]])
+WALL_Z, FLOOR_Y = 3.0, 1.2  # camera-frame world: x right, y down (floor below), z forward
+FLAT_X = -0.7  # the wall left of this is one flat grey: no texture to match
+TEX_RES, TEX_HALF = 0.01, 4.0  # texture cell (m) and half extent (m)
+
+
+def _texture(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    n = int(2 * TEX_HALF / TEX_RES)
+    return cv2.GaussianBlur(rng.random((n, n), dtype=np.float32), (0, 0), 1.5) * 3 - 1
+
+
+TEXTURE = _texture()
+
+
+def _sample(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Texture at world coordinates (a, b) metres, bilinear."""
+    mx = ((a + TEX_HALF) / TEX_RES).astype(np.float32)
+    my = ((b + TEX_HALF) / TEX_RES).astype(np.float32)
+    return cv2.remap(TEXTURE, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
+def render(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(grey image in [0, 1], z-depth) of the wall z = 3 and the floor y = 1.2 for one camera."""
+    u, v = np.meshgrid(np.arange(SIZE[0]), np.arange(SIZE[1]))
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(u.shape)], -1)
+    d = rays @ pose[:3, :3].T
+    o = pose[:3, 3]
+    with np.errstate(divide="ignore"):
+        t_wall = np.where(d[..., 2] > 0, (WALL_Z - o[2]) / d[..., 2], np.inf)
+        t_floor = np.where(d[..., 1] > 0, (FLOOR_Y - o[1]) / d[..., 1], np.inf)
+    t = np.minimum(t_wall, t_floor)
+    p = o + d * t[..., None]
+    wall = t_wall <= t_floor
+    tex = np.where(wall, _sample(p[..., 0], p[..., 1]), _sample(p[..., 0] + 3.0, p[..., 2]))
+    tex = np.where(wall & (p[..., 0] < FLAT_X), 0.5, 0.5 + 0.25 * np.clip(tex, -1, 1))
+    return tex.astype(np.float32), (t * rays[..., 2]).astype(np.float32)
+
+
+def poses(n: int = 7) -> np.ndarray:
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, 0, 3] = np.linspace(-0.3, 0.3, n)
+    out[:, 1, 3] = 0.05 * np.sin(np.arange(n))
+    return out
+
+
+@pytest.fixture(scope="module")
+def scene():
+    P = poses()
+    images, depths = zip(*[render(p) for p in P])
+    return np.stack(images), np.stack(depths), P
+
+
+def run(scene, refs=(2, 3, 4), **kw):
+    images, _, P = scene
+    Ks = np.repeat(K[None], len(P), 0)
+    return stereo_depths(lambda i: images[i], Ks, P, SIZE, list(refs), MVSParams(**kw))
+
+
+@pytest.fixture(scope="module")
+def result(scene):
+    return run(scene)
+
+
+def _regions(scene, refs=(2, 3, 4)):
+    _, depths, P = scene
+    flat = []
+    for r in refs:
+        _, z = render(P[r])
+        u, _ = np.meshgrid(np.arange(SIZE[0]), np.arange(SIZE[1]))
+        x = (u - K[0, 2]) / K[0, 0] * z + P[r][0, 3]
+        flat.append((z > WALL_Z - 1e-3) & (x < FLAT_X))
+    return depths[list(refs)], np.stack(flat)
+
+
+def test_depth_on_textured_planes_is_accurate(scene, result):
+    gt, flat = _regions(scene)
+    textured = depth_metrics(result.raw, result.mask, np.where(flat, 0, gt))  # flat: no GT
+    assert textured["all"]["abs_rel"] < 0.02  # every textured pixel, before any mask
+    assert textured["masked"]["abs_rel"] < 0.015 and textured["masked"]["delta_1.05"] > 0.93
+    assert textured["kept"] > 0.5
+
+
+def test_confidence_masks_textureless_and_wrong_depth(scene, result):
+    gt, flat = _regions(scene)
+    # Windows near the flat wall's edge still hold texture (and match): look 13 px inside it.
+    inner = np.stack([cv2.erode(f.astype(np.uint8), np.ones((27, 27), np.uint8)) > 0 for f in flat])
+    assert inner.sum() > 1000 and result.mask[inner].mean() < 0.01
+    err = np.abs(result.raw - gt) / gt
+    bad = err > 0.1
+    assert bad.sum() > 500  # the raw depth has errors to mask (the flat wall, the image borders)
+    assert (bad & result.mask).sum() < 0.02 * result.mask.sum()
+    assert np.array_equal(result.depths > 0, result.mask)
+
+
+def test_geometric_consistency_removes_depth_no_neighbour_confirms(scene):
+    strict = run(scene, consistency_min=1, consistency_rel_depth=1e-6)
+    assert strict.mask.sum() < 0.2 * strict.confident.sum()
+
+
+def test_deterministic_on_cpu(scene, result):
+    again = run(scene)
+    assert np.array_equal(again.raw, result.raw) and np.array_equal(again.mask, result.mask)
+
+
+def test_memory_is_estimated_and_refused(scene):
+    with pytest.raises(MemoryBudgetError, match="multi-view stereo.*GiB"):
+        run(scene, memory_budget_bytes=2**20)
+    budget = 40 * 2**20
+    assert choose_chunk(SIZE[1], SIZE[0], MVSParams(), budget) < 64  # fits only in chunks
+    small = run(scene, memory_budget_bytes=budget)
+    assert np.array_equal(small.mask, run(scene).mask)
+
+
+def test_sources_skip_frames_without_baseline_or_overlap():
+    P = poses(5)
+    P = np.concatenate([P, P[2:3], P[2:3]])  # 5: same place as 2; 6: turned away
+    P[6, :3, :3] = np.diag([-1.0, 1.0, -1.0])
+    Ks = np.repeat(K[None], len(P), 0)
+    src = select_sources(np.array([2]), Ks, P, SIZE, MVSParams(n_sources=8))[0]
+    assert 2 not in src and 5 not in src and 6 not in src and set(src) == {0, 1, 3, 4}
+
+
+# --- the worker: --depth sensor|mvs|auto and --planar-threshold ---------------------------
+
+def write_capture(folder, scene, with_depth: bool):
+    images, depths, P = scene
+    folder.mkdir()
+    np.savetxt(folder / "camera-intrinsics.txt", K)
+    for i, (img, z, pose) in enumerate(zip(images, depths, P)):
+        name = folder / f"frame-{i:06d}"
+        cv2.imwrite(f"{name}.color.png", np.repeat((img * 255).round().astype(np.uint8)[..., None], 3, 2))
+        np.savetxt(f"{name}.pose.txt", pose)
+        if with_depth:
+            cv2.imwrite(f"{name}.depth.png", (z * 1000).round().astype(np.uint16))
+    return folder
+
+
+def worker(repo_root, capture, out, *args):
+    proc = subprocess.run([sys.executable, "-m", "core", "reconstruct", str(capture), "--out",
+                           str(out), "--keyframe-translation", "0.05", *args], cwd=repo_root,
+                          capture_output=True, text=True, timeout=600)
+    return proc, json.loads(proc.stdout.splitlines()[-1])
+
+
+def test_worker_mvs_on_a_capture_without_depth(repo_root, scene, tmp_path):
+    capture = write_capture(tmp_path / "rgb", scene, with_depth=False)
+    proc, last = worker(repo_root, capture, tmp_path / "out", "--method", "geometry")
+    assert proc.returncode == 0, proc.stderr[-2000:] + str(last)
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["config"]["depth"] == "auto" and report["substage_seconds"]["mvs"]["size"] == [128, 96]
+    planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
+    wall = [p for p in planes if abs(p["normal"][2]) > 0.99 and abs(abs(p["offset"]) - WALL_Z) < 0.05]
+    assert len(wall) == 1
+    proc, last = worker(repo_root, capture, tmp_path / "bad", "--depth", "sensor")
+    assert proc.returncode == 1 and "--depth sensor" in last["message"]
+    assert "frame-000000 has no depth" in last["message"]
+
+
+def test_worker_depth_mvs_ignores_the_depth_files(repo_root, scene, tmp_path):
+    capture = write_capture(tmp_path / "rgbd", scene, with_depth=True)
+    for f in capture.glob("*.depth.png"):  # wrong sensor depth: MVS must not read it
+        cv2.imwrite(str(f), np.full(SIZE[::-1], 700, np.uint16))
+    proc, _ = worker(repo_root, capture, tmp_path / "out", "--method", "geometry", "--depth", "mvs")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
+    assert any(abs(abs(p["offset"]) - WALL_Z) < 0.05 for p in planes)
+    assert not any(abs(abs(p["offset"]) - 0.7) < 0.05 for p in planes)
