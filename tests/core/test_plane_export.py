@@ -154,3 +154,13 @@ def test_polygons_command_names_a_missing_file(tmp_path, repo_root):
                           "--out", str(tmp_path / "x.json")],
                          capture_output=True, text=True, timeout=60, cwd=repo_root)
     assert run.returncode == 1 and "planes.json: missing" in run.stderr
+
+
+def test_the_polygon_modules_need_numpy_only(repo_root):
+    """They run inside Blender's own Python, which has numpy and nothing else."""
+    code = ("import sys, core.plane_polygons, core.plane_gaps, core.plane_export, "
+            "core.polygons_cli; "
+            "print(sorted(m for m in ('torch', 'scipy', 'cv2', 'skimage') if m in sys.modules))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, cwd=repo_root, check=True)
+    assert run.stdout.strip() == "[]"
