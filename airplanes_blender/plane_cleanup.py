@@ -17,6 +17,7 @@ import numpy as np
 from mathutils import Vector
 from mathutils.geometry import delaunay_2d_cdt
 
+from ..core.plane_gaps import close_gaps
 from ..core.plane_polygons import (PlanePolygon, lift_to_plane, mesh_polygons, plane_basis,
                                    point_in_loop, signed_area)
 from .plane_objects import (CLEAN, capture_vertices, frame_matrix, plane_of, polygons,
@@ -170,8 +171,6 @@ def close_plane_gaps(objects: list[bpy.types.Object], max_gap: float = 0.15,
                      min_angle_deg: float = 30.0, tolerance: float = 0.02) -> int:
     """Extend ``objects``' clean polygons to the lines where neighbouring planes meet
     (``core.plane_gaps.close_gaps``) and give each plane those polygons as its faces."""
-    from ..core.plane_gaps import close_gaps
-
     owner, polys = [], []
     for k, obj in enumerate(objects):
         parts = world_polygons(obj, tolerance)

@@ -17,7 +17,7 @@ from tests.meshes import grid
 
 REPO = Path(__file__).resolve().parents[2]
 
-# The frame empty of these results: capture -Y up stood Z-up (+90 degrees about X), moved.
+# The frame empty of these results: capture +Y stood up as Z (+90 degrees about X), moved.
 ALIGN = [[1, 0, 0, 0.5], [0, 0, -1, 0.0], [0, 1, 0, 0.2], [0, 0, 0, 1]]
 
 
@@ -312,3 +312,27 @@ def test_one_mesh_import_has_a_material_slot_per_plane(room_result):
     bpy.context.view_layer.objects.active = obj
     with pytest.raises(RuntimeError, match="one object per plane"):
         bpy.ops.airplanes.split_plane()
+
+
+def test_close_gaps_makes_wall_and_floor_share_an_edge(tmp_path, write_result):
+    fv, ff = grid((0.1, 0, 0), (1.9, 0, 0), (0, 2, 0), 8, 8)  # 10 cm short of the wall
+    wv, wf = grid((0, 0, 0.08), (0, 2, 0), (0, 0, 1.92), 8, 8)  # 8 cm above the floor
+    parts = [{"vertices": fv, "faces": ff, "normal": (0, 0, 1), "offset": 0.0, "kind": "floor"},
+             {"vertices": wv, "faces": wf, "normal": (1, 0, 0), "offset": 0.0, "kind": "wall"}]
+    floor, wall = _import(_result(tmp_path, write_result, parts))
+    bpy.ops.object.select_all(action="DESELECT")  # none selected: all planes
+    assert bpy.ops.airplanes.close_gaps(max_gap=0.15, min_angle=30) == {"FINISHED"}
+    # Both now have an edge on the corner line x = 0, z = 0, over the same stretch of it.
+    stretches = []
+    for obj in (floor, wall):
+        points = _capture_points(obj)
+        on_line = points[(np.abs(points[:, 0]) < 1e-5) & (np.abs(points[:, 2]) < 1e-5)]
+        assert len(on_line) >= 2, obj.name
+        stretches.append((on_line[:, 1].min(), on_line[:, 1].max()))
+    np.testing.assert_allclose(stretches[0], stretches[1], atol=2e-3)
+    assert stretches[0] == pytest.approx((0.0, 2.0), abs=5e-3)
+    for obj in (floor, wall):  # still exactly on their planes
+        distance = _capture_points(obj) @ np.asarray(obj["normal"]) + obj["offset"]
+        assert np.abs(distance).max() < 1e-5
+    assert floor["area"] == pytest.approx(4.0, rel=0.02)
+    assert wall["area"] == pytest.approx(4.0, rel=0.02)

@@ -7,8 +7,9 @@ import json
 
 import bpy
 import numpy as np
+import pytest
 
-# The result's frame empty: capture -Y up stood Z-up, moved (so world != capture coordinates).
+# The result's frame empty: capture +Y stood up as Z, moved (so world != capture coordinates).
 ALIGN = [[1, 0, 0, 0.5], [0, 0, -1, 0.0], [0, 1, 0, 0.2], [0, 0, 0, 1]]
 
 
@@ -57,3 +58,39 @@ def test_file_menus_hold_the_import_and_export_entries(ext):
     assert ext("operators.export_planes").menu_func_export in export_entries
     assert ext("operators.import_result").menu_func_import in import_entries
     assert bpy.types.VIEW3D_PT_airplanes_edit.bl_parent_id == "VIEW3D_PT_airplanes"
+
+
+def test_json_export_reads_back_in_world_coordinates(room_result, tmp_path):
+    from core.plane_export import read_planes_document
+
+    planes = _import_room(room_result)
+    floor, wall = planes["Floor"], planes["Wall"]
+    _select([floor, wall])
+    path = tmp_path / "planes.json"
+    assert bpy.ops.airplanes.export_planes(filepath=str(path)) == {"FINISHED"}
+    doc = read_planes_document(path)
+    assert doc["frame"] == "world" and doc["up"] == [0.0, 0.0, 1.0]
+    by_name = {p["name"]: p for p in doc["planes"]}
+    assert sorted(by_name) == ["Floor", "Wall"]  # only the selected ones
+    for obj in (floor, wall):
+        plane = by_name[obj.name]
+        assert plane["kind"] == obj["kind"] and plane["id"] == obj["plane_id"]
+        assert plane["color"] == pytest.approx(list(obj.active_material.diffuse_color[:3]))
+        assert plane["area"] == pytest.approx(obj["area"], rel=0.02)
+        assert plane["capture_normal"] == pytest.approx(list(obj["normal"]))
+        (polygon,) = plane["polygons"]
+        outer = np.asarray(polygon["outer"])
+        # On the plane in world coordinates, and spanning the object's world vertices.
+        np.testing.assert_allclose(outer @ np.asarray(plane["normal"]) + plane["offset"], 0,
+                                   atol=1e-6)
+        world = _world(obj)
+        np.testing.assert_allclose(outer.min(axis=0), world.min(axis=0), atol=0.03)
+        np.testing.assert_allclose(outer.max(axis=0), world.max(axis=0), atol=0.03)
+    # The capture's floor z = 0 is the world plane y = 0 under this frame (capture z -> world y).
+    assert np.abs(np.asarray(by_name["Floor"]["normal"]) @ [0, 1, 0]) == pytest.approx(1.0)
+
+
+def test_export_needs_planes_in_the_scene(tmp_path):
+    assert not bpy.ops.airplanes.export_planes.poll()
+    with pytest.raises(RuntimeError, match="No AirPlanes planes in the scene"):
+        bpy.ops.airplanes.export_planes(filepath=str(tmp_path / "x.json"))
