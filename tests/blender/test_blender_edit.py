@@ -336,3 +336,27 @@ def test_close_gaps_makes_wall_and_floor_share_an_edge(tmp_path, write_result):
         assert np.abs(distance).max() < 1e-5
     assert floor["area"] == pytest.approx(4.0, rel=0.02)
     assert wall["area"] == pytest.approx(4.0, rel=0.02)
+
+
+def _on_line(points: np.ndarray, a, b) -> np.ndarray:
+    """The points that lie on both planes ``a`` and ``b`` (objects' stored planes)."""
+    near = [np.abs(points @ np.asarray(o["normal"]) + o["offset"]) < 1e-5 for o in (a, b)]
+    return points[near[0] & near[1]]
+
+
+def test_real_room_walls_meet_the_floor_after_cleanup(sample_result):
+    planes = _import(sample_result)
+    _select(planes)
+    assert bpy.ops.airplanes.simplify_planes() == {"FINISHED"}
+    assert bpy.ops.airplanes.close_gaps() == {"FINISHED"}
+    floor = max(planes, key=lambda o: o["area"])
+    walls = sorted((o for o in planes if o["kind"] == "wall"), key=lambda o: -o["area"])[:2]
+    for wall in walls:  # the two largest walls now stand on the floor along a shared edge
+        along = np.cross(floor["normal"], wall["normal"])
+        spans = []
+        for obj in (floor, wall):
+            s = _on_line(_capture_points(obj), floor, wall) @ along
+            assert len(s) >= 2, (wall.name, obj.name)
+            spans.append((s.min(), s.max()))
+        (lo_f, hi_f), (lo_w, hi_w) = spans
+        assert min(hi_f, hi_w) - max(lo_f, lo_w) > 0.9 * min(hi_f - lo_f, hi_w - lo_w) > 1.0
