@@ -60,7 +60,7 @@ def resolve_paths(settings: AirPlanesSettings, capture: str = "", output: str = 
 def start(context: bpy.types.Context, settings: AirPlanesSettings, capture: Path, out: Path
           ) -> WorkerJob:
     """Start the worker on ``capture`` writing into ``out``; ReconstructionError if it can't."""
-    global _active
+    global _active, _live
     if active_job() is not None:
         raise ReconstructionError("a reconstruction is already running")
     python, _source = worker_python(context)
@@ -71,7 +71,6 @@ def start(context: bpy.types.Context, settings: AirPlanesSettings, capture: Path
     except Exception as exc:
         raise ReconstructionError(str(exc)) from exc
     _active = job
-    global _live
     _live = LivePlanes(context.scene) if settings.params().online else None
     settings.status, settings.progress = "RUNNING", 0.0
     settings.stage, settings.message = "starting", ""
@@ -120,14 +119,14 @@ def run_blocking(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:
 
 
 def finish(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:
-    """Record how ``job`` ended in the settings and forget it as the active job."""
-    global _active
+    """Record how ``job`` ended in the settings and forget it as the active job (and its live
+    planes: the final import, or nothing on failure, takes their place)."""
+    global _active, _live
     result = job.result
     assert result is not None, "finish() before the job ended"
-    global _live
     if _active is job:
         _active = None
-        if _live is not None:  # the final import (or nothing, on failure) replaces them
+        if _live is not None:
             _live.discard()
             _live = None
     if result.ok:
