@@ -26,14 +26,23 @@ def _ratio(a, b) -> str:
     return f"{a / b:.2f}x" if a and b else "-"
 
 
+def _mesh_check(vertices: int, product: int | None) -> str:
+    """A fast fusion that returns an almost empty mesh (Open3D 0.20's legacy volume) is no win."""
+    if not product:
+        return "-"
+    return "ok" if vertices >= 0.5 * product else "almost empty: time not comparable"
+
+
 def tsdf_table(rows: list[dict]) -> str:
     ref = {r["voxel"]: r["frames_per_s"] for r in rows
            if r["tool"].startswith("Open3D") and r["threads"] == "default"}
+    product = {r["voxel"]: r["vertices"] for r in rows if r["tool"] == "product"}
     out = [[r["tool"], r["threads"], f"{r['voxel'] * 100:g} cm", r["frames"], _s(r["median_s"]),
             f"{r['frames_per_s']:.0f}", _ratio(r["frames_per_s"], ref.get(r["voxel"])),
-            f"{r['vertices']:,}"] for r in rows]
+            f"{r['vertices']:,}", _mesh_check(r["vertices"], product.get(r["voxel"]))]
+           for r in rows]
     return table(["tool", "threads", "voxel", "frames", "median", "frames/s",
-                  "vs Open3D (default threads)", "mesh vertices"], out)
+                  "vs Open3D (default threads)", "mesh vertices", "mesh check"], out)
 
 
 def stages_table(rows: list[dict]) -> str:
