@@ -28,6 +28,10 @@ import numpy as np
 from .plane_polygons import PlanePolygon, loops_are_simple, plane_basis
 
 _EDGE_ALONG_COS = np.cos(np.radians(45.0))
+# Fraction of max_gap by which an edge beyond a line (the line on its inner side) is trimmed.
+_OVERSHOOT = 1 / 3
+# A snap that would shrink a polygon below this fraction of its area is refused.
+_MIN_AREA_KEPT = 0.9
 
 
 @dataclass
@@ -127,7 +131,8 @@ def _snapped(poly, lines, polygons, max_gap, cos_parallel) -> PlanePolygon | Non
     u, v = plane_basis(poly.normal)
     if not loops_are_simple([np.stack([x @ u, x @ v], axis=1) for x in loops]):
         return None
-    return PlanePolygon(normal=poly.normal, offset=poly.offset, outer=loops[0], holes=loops[1:])
+    out = PlanePolygon(normal=poly.normal, offset=poly.offset, outer=loops[0], holes=loops[1:])
+    return out if out.area() >= _MIN_AREA_KEPT * poly.area() else None
 
 
 def _merge_same_lines(lines: list[_Line]) -> list[_Line]:
@@ -156,10 +161,18 @@ def _snap_loop(loop: np.ndarray, poly: PlanePolygon, lines: list[_Line],
     along = np.zeros((len(loop), n_lines), dtype=bool)  # moved by an edge along the line
     edge = np.roll(loop, -1, axis=0) - loop
     edge_dir = edge / np.maximum(np.linalg.norm(edge, axis=1, keepdims=True), 1e-300)
+    material = np.cross(poly.normal, edge_dir)  # the polygon lies left of each directed edge
+    mid = loop + edge / 2
     for k, line in enumerate(lines):
         s, dist[:, k] = _line_coords(loop, line.p0, line.t)
         near = (dist[:, k] <= max_gap) & (s >= line.lo - max_gap) & (s <= line.hi + max_gap)
-        on_edge = near & np.roll(near, -1) & (np.abs(edge_dir @ line.t) >= _EDGE_ALONG_COS)
+        # An edge with the line on its material side would move inward, shrinking the polygon:
+        # only a small overshoot (a floor reaching under a wall) is trimmed that way.
+        foot = line.p0 + ((mid - line.p0) @ line.t)[:, None] * line.t
+        inward = np.einsum("ij,ij->i", foot - mid, material) > 0
+        shallow = np.maximum(dist[:, k], np.roll(dist[:, k], -1)) <= max_gap * _OVERSHOOT
+        on_edge = (near & np.roll(near, -1) & (np.abs(edge_dir @ line.t) >= _EDGE_ALONG_COS)
+                   & (~inward | shallow))
         along[:, k] = on_edge | np.roll(on_edge, 1)
         dist[~near, k] = np.inf
     moved = along.any(axis=1)

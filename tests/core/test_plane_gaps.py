@@ -135,6 +135,16 @@ def test_a_jagged_border_folded_onto_the_line_stays_simple():
                                atol=1e-12)
 
 
+def test_a_narrow_shelf_grows_to_the_wall_and_does_not_collapse():
+    """A 10 cm deep shelf 3 cm from a low wall: both its long edges lie within max_gap of the
+    line, but only the back one may move (the front one would cut through the shelf)."""
+    wall = rect((0, 0, 0), (1, 0, 0), (0, 0, 1.04))  # y = 0, top edge 4 cm above the shelf
+    shelf = rect((0, 0.03, 1.0), (1, 0, 0), (0, 0.1, 0))
+    new_wall, new_shelf = close_gaps([wall, shelf])
+    np.testing.assert_allclose(new_shelf.outer[:, 1], [0, 0, 0.13, 0.13], atol=1e-12)
+    np.testing.assert_allclose(new_wall.outer[2:, 2], 1.0, atol=1e-12)
+
+
 def test_parallel_far_and_shallow_planes_are_left_alone():
     floor = rect((0, 0, 0), (2, 0, 0), (0, 2, 0))
     shelf = rect((0, 0, 0.05), (1, 0, 0), (0, 1, 0))  # parallel, 5 cm above
