@@ -116,7 +116,7 @@ def lift_to_plane(uv: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarr
 def mesh_polygons(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, offset: float,
                   tolerance: float = 0.02, min_hole_area: float | None = None, *,
                   min_part_area: float | None = None, cell_size: float | None = None,
-                  smooth_radius: float | None = None, max_cells: int = 1 << 24
+                  smooth_radius: float | None = None, max_cells: int = 1 << 22
                   ) -> list[PlanePolygon]:
     """One :class:`PlanePolygon` per connected part of the triangles ``faces`` (F,3) over
     ``vertices`` (V,3) on the plane ``normal . x + offset = 0``, largest first.
@@ -130,7 +130,7 @@ def mesh_polygons(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, o
       Where that changes the area by more than 1% (a narrow plane), the radius is halved
       until it does not (down to 0), keeping the closest result.
     - ``cell_size`` (m, default ``tolerance / 4``): raster cell; coarsened when the plane's
-      extent would need more than ``max_cells`` cells.
+      extent would need more than ``max_cells`` cells (the peak is about 40 bytes a cell).
     Vertices off the plane are projected onto it."""
     if not tolerance > 0:
         raise ValueError(f"tolerance must be > 0 m, got {tolerance}")
@@ -529,7 +529,7 @@ def loops_are_simple(loops: list[np.ndarray], eps: float = 1e-12) -> bool:
     sizes = np.array([len(loop) for loop in loops])
     loop_id = np.repeat(np.arange(len(loops)), sizes)
     pos = np.arange(len(a)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
-    chunk = max(1, (1 << 22) // max(len(a), 1))
+    chunk = max(1, (1 << 20) // max(len(a), 1))  # edge pairs per pass: ~16 MB temporaries
     for s in range(0, len(a), chunk):
         i = np.arange(s, min(s + chunk, len(a)))[:, None]
         j = np.arange(len(a))[None, :]
