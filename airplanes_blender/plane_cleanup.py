@@ -20,8 +20,9 @@ from mathutils.geometry import delaunay_2d_cdt
 from ..core.plane_gaps import close_gaps
 from ..core.plane_polygons import (PlanePolygon, lift_to_plane, mesh_polygons, plane_basis,
                                    point_in_loop, signed_area)
-from .plane_objects import (CLEAN, capture_vertices, frame_matrix, plane_of, polygons,
-                            store_plane, triangles, world_plane, world_vertices)
+from .plane_objects import (CLEAN, capture_vertices, face_starts, frame_matrix, plane_of,
+                            polygons, store_plane, transform_points, triangles, world_plane,
+                            world_vertices)
 
 _CDT_NGONS_NO_HOLES = 5
 _CDT_EPSILON = 1e-6  # metres: CDT merges vertices closer than this
@@ -83,7 +84,7 @@ def face_outline(points: np.ndarray, sizes: np.ndarray, loops: np.ndarray, norma
     boundary around them."""
     if len(sizes) == 0:
         return []
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    starts = face_starts(sizes)
     following = np.arange(len(loops)) + 1
     following[starts + sizes - 1] = starts
     a, b = loops, loops[following]
@@ -160,11 +161,8 @@ def _to_capture(obj: bpy.types.Object, polygon: PlanePolygon) -> PlanePolygon:
     """A world-frame polygon of ``obj`` carried into its capture frame, on its stored plane."""
     inv = np.array(frame_matrix(obj).inverted(), np.float64)
     normal, offset = plane_of(obj)
-
-    def carry(loop: np.ndarray) -> np.ndarray:
-        return loop @ inv[:3, :3].T + inv[:3, 3]
-
-    return PlanePolygon(normal, offset, carry(polygon.outer), [carry(h) for h in polygon.holes])
+    return PlanePolygon(normal, offset, transform_points(inv, polygon.outer),
+                        [transform_points(inv, h) for h in polygon.holes])
 
 
 def close_plane_gaps(objects: list[bpy.types.Object], max_gap: float = 0.15,

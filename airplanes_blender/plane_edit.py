@@ -14,8 +14,9 @@ import numpy as np
 from ..core.colors import plane_colors
 from ..core.plane_polygons import fit_plane
 from .compat import set_base_color
-from .plane_objects import (CLEAN, capture_from_local, capture_vertices, is_plane, plane_of,
-                            polygons, project_onto_plane, store_plane, world_plane)
+from .plane_objects import (CLEAN, capture_from_local, capture_vertices, face_starts, is_plane,
+                            plane_of, polygons, project_onto_plane, store_plane,
+                            transform_points, world_plane)
 
 
 class PlaneEditError(ValueError):
@@ -76,10 +77,8 @@ def snap_vertices(obj: bpy.types.Object, selected: np.ndarray) -> int:
     mesh.vertices.foreach_get("co", co)
     local = co.reshape(-1, 3).astype(np.float64)
     m = capture_from_local(obj)
-    capture = local[selected] @ m[:3, :3].T + m[:3, 3]
-    snapped = project_onto_plane(capture, *plane_of(obj))
-    inv = np.linalg.inv(m)
-    local[selected] = snapped @ inv[:3, :3].T + inv[:3, 3]
+    snapped = project_onto_plane(transform_points(m, local[selected]), *plane_of(obj))
+    local[selected] = transform_points(np.linalg.inv(m), snapped)
     mesh.vertices.foreach_set("co", local.astype(np.float32).ravel())
     mesh.update()
     return int(selected.sum())
@@ -121,7 +120,7 @@ def connected_parts(n_vertices: int, sizes: np.ndarray, loops: np.ndarray) -> np
     share a vertex are in one part."""
     if len(sizes) == 0:
         return np.zeros(0, np.int64)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    starts = face_starts(sizes)
     first = np.repeat(loops[starts], sizes)  # every corner joined to its face's first corner
     roots = _vertex_components(n_vertices, first, loops)
     _, part = np.unique(roots[loops[starts]], return_inverse=True)

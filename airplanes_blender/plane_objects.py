@@ -52,8 +52,15 @@ def capture_from_local(obj: bpy.types.Object) -> np.ndarray:
     return np.array(frame_matrix(obj).inverted() @ obj.matrix_world, dtype=np.float64)
 
 
-def _transform(m: np.ndarray, points: np.ndarray) -> np.ndarray:
+def transform_points(m: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``points`` (N,3) through the 4x4 affine ``m``."""
     return points @ m[:3, :3].T + m[:3, 3]
+
+
+def face_starts(sizes: np.ndarray) -> np.ndarray:
+    """Index of each face's first corner, for faces of ``sizes`` corners stored one after
+    another (as ``polygons`` returns them)."""
+    return (np.cumsum(sizes) - sizes).astype(np.int64)
 
 
 def local_vertices(mesh: bpy.types.Mesh) -> np.ndarray:
@@ -64,12 +71,12 @@ def local_vertices(mesh: bpy.types.Mesh) -> np.ndarray:
 
 def capture_vertices(obj: bpy.types.Object) -> np.ndarray:
     """(V, 3) float64: the plane's vertices in the capture frame."""
-    return _transform(capture_from_local(obj), local_vertices(obj.data))
+    return transform_points(capture_from_local(obj), local_vertices(obj.data))
 
 
 def world_vertices(obj: bpy.types.Object) -> np.ndarray:
     """(V, 3) float64: the plane's vertices in world coordinates."""
-    return _transform(np.array(obj.matrix_world, np.float64), local_vertices(obj.data))
+    return transform_points(np.array(obj.matrix_world, np.float64), local_vertices(obj.data))
 
 
 def triangles(mesh: bpy.types.Mesh) -> np.ndarray:
@@ -107,9 +114,7 @@ def set_geometry(mesh: bpy.types.Mesh, vertices: np.ndarray, sizes: np.ndarray,
     mesh.loops.add(len(loops))
     mesh.loops.foreach_set("vertex_index", np.ascontiguousarray(loops, np.int32).ravel())
     mesh.polygons.add(len(sizes))
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32) if len(sizes) else \
-        np.zeros(0, np.int32)
-    mesh.polygons.foreach_set("loop_start", starts)
+    mesh.polygons.foreach_set("loop_start", face_starts(sizes).astype(np.int32))
     mesh.update(calc_edges=True)
     mesh.validate(verbose=False)
 
