@@ -123,19 +123,14 @@ def plane_polygons(obj: bpy.types.Object, points: np.ndarray, normal: np.ndarray
     return _mesh_polygons(obj.name, points, triangles(obj.data), normal, offset, tolerance)
 
 
-def simplify_plane(obj: bpy.types.Object, tolerance: float = 0.02) -> list[PlanePolygon]:
-    """Replace ``obj``'s faces by its clean polygons (capture frame), on its stored plane."""
-    normal, offset = plane_of(obj)
-    polys = _mesh_polygons(obj.name, capture_vertices(obj), triangles(obj.data), normal, offset,
-                           tolerance)
-    store_plane(obj, *polygons_to_mesh(polys), normal, offset)
-    obj[CLEAN] = True
-    return polys
-
-
 def simplify_planes(objects: list[bpy.types.Object], tolerance: float = 0.02) -> int:
-    for obj in objects:
-        simplify_plane(obj, tolerance)
+    """Replace each plane's faces by its clean polygons (capture frame, on its stored plane).
+    All are computed before any is changed: one that fails leaves every plane as it was."""
+    polys = [_mesh_polygons(o.name, capture_vertices(o), triangles(o.data), *plane_of(o),
+                            tolerance) for o in objects]
+    for obj, mine in zip(objects, polys):
+        store_plane(obj, *polygons_to_mesh(mine), *plane_of(obj))
+        obj[CLEAN] = True
     return len(objects)
 
 

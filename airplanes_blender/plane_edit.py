@@ -58,15 +58,16 @@ def merge_planes(objects: list[bpy.types.Object]) -> bpy.types.Object:
     return target
 
 
-def refit_plane(obj: bpy.types.Object, project: bool = True) -> None:
-    """Fit the plane again to the object's vertices (after edits by hand); with ``project`` the
-    vertices are moved onto the new plane so the mesh is exactly planar again."""
-    points = capture_vertices(obj)
-    normal, offset = _fit(points, plane_of(obj)[0], f"refitting '{obj.name}'")
-    if project:
-        points = project_onto_plane(points, normal, offset)
-    sizes, loops = polygons(obj.data)
-    store_plane(obj, points, sizes, loops, normal, offset)
+def refit_planes(objects: list[bpy.types.Object], project: bool = True) -> None:
+    """Fit each plane again to its object's vertices (after edits by hand); with ``project``
+    the vertices are moved onto the new plane so the mesh is exactly planar again. All are
+    fitted before any is changed: one that fails leaves every plane as it was."""
+    points = [capture_vertices(o) for o in objects]
+    fits = [_fit(p, plane_of(o)[0], f"refitting '{o.name}'") for o, p in zip(objects, points)]
+    for obj, pts, (normal, offset) in zip(objects, points, fits):
+        if project:
+            pts = project_onto_plane(pts, normal, offset)
+        store_plane(obj, pts, *polygons(obj.data), normal, offset)
 
 
 def snap_vertices(obj: bpy.types.Object, selected: np.ndarray) -> int:

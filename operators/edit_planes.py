@@ -80,8 +80,7 @@ class AIRPLANES_OT_refit_plane(_SelectedPlanes, bpy.types.Operator):
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:
-            for obj in selected_planes(context):
-                plane_edit.refit_plane(obj, self.project)
+            plane_edit.refit_planes(selected_planes(context), self.project)
         except plane_edit.PlaneEditError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -360,3 +360,12 @@ def test_real_room_walls_meet_the_floor_after_cleanup(sample_result):
             spans.append((s.min(), s.max()))
         (lo_f, hi_f), (lo_w, hi_w) = spans
         assert min(hi_f, hi_w) - max(lo_f, lo_w) > 0.9 * min(hi_f - lo_f, hi_w - lo_w) > 1.0
+
+
+def test_a_plane_too_small_to_simplify_leaves_all_unchanged(tmp_path, write_result):
+    parts = [_patches(1), _floor_piece(3.0, size=0.03)]
+    big, tiny = _import(_result(tmp_path, write_result, parts))
+    _select([big, tiny])
+    with pytest.raises(RuntimeError, match="no polygon left at a tolerance of 0.02 m"):
+        bpy.ops.airplanes.simplify_planes(tolerance=0.02)
+    assert len(big.data.vertices) == 9 and not big.get("clean_outline")
