@@ -191,24 +191,34 @@ def smooth_occupancy(occ: np.ndarray, radius: int) -> np.ndarray:
 
 
 def _dilate(occ: np.ndarray, r: int) -> np.ndarray:
-    f = _box_filter(_box_filter(occ.astype(np.float32), r, 0), r, 1)
-    return f > 0.5 / (2 * r + 1) ** 2
+    """Set where any cell of the (2r+1)-square around is set (separable: one pass per axis)."""
+    return _window_sum(_window_sum(occ, r, 0) > 0, r, 1) > 0
 
 
 def _erode(occ: np.ndarray, r: int) -> np.ndarray:
-    f = _box_filter(_box_filter(occ.astype(np.float32), r, 0), r, 1)
-    return f > 1 - 0.5 / (2 * r + 1) ** 2
+    """Set where every cell of the (2r+1)-square around is set."""
+    w = 2 * r + 1
+    return _window_sum(_window_sum(occ, r, 0) == w, r, 1) == w
 
 
 def _box_filter(f: np.ndarray, r: int, axis: int) -> np.ndarray:
-    """Mean over a (2r+1) window along ``axis`` (zero outside), by a cumulative sum."""
+    """Mean over a (2r+1) window along ``axis`` (zero outside)."""
+    return (_window_sum(f, r, axis) / np.float32(2 * r + 1)).astype(np.float32)
+
+
+def _window_sum(f: np.ndarray, r: int, axis: int) -> np.ndarray:
+    """Sum over a (2r+1) window along ``axis`` (zero outside), by a cumulative sum: exact
+    integer counts for a boolean grid, float32 for a float one (cell values <= 1, so the
+    rounding stays far below the thresholds used)."""
+    dtype = np.int32 if f.dtype == bool else np.float32
     pad = [(0, 0), (0, 0)]
     pad[axis] = (r + 1, r)
-    c = np.cumsum(np.pad(f, pad), axis=axis, dtype=np.float64)
+    c = np.cumsum(np.pad(f.astype(dtype, copy=False), pad), axis=axis, dtype=dtype)
     n = f.shape[axis]
-    hi = np.take(c, np.arange(2 * r + 1, 2 * r + 1 + n), axis=axis)
-    lo = np.take(c, np.arange(0, n), axis=axis)
-    return ((hi - lo) / (2 * r + 1)).astype(np.float32)
+    hi = [slice(None)] * 2
+    lo = [slice(None)] * 2
+    hi[axis], lo[axis] = slice(2 * r + 1, 2 * r + 1 + n), slice(0, n)
+    return c[tuple(hi)] - c[tuple(lo)]
 
 
 def _unit(vector, name: str) -> np.ndarray:
