@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .plane_polygons import PlanePolygon, loops_are_simple, plane_basis
+from .loop_geometry import loops_are_simple
+from .plane_polygons import PlanePolygon, plane_basis
 
 _EDGE_ALONG_COS = np.cos(np.radians(45.0))
 # Fraction of max_gap by which an edge beyond a line (the line on its inner side) is trimmed.

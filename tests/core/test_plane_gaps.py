@@ -8,8 +8,9 @@ import functools
 import numpy as np
 import pytest
 
+from core.loop_geometry import loops_are_simple
 from core.plane_gaps import close_gaps, plane_intersection
-from core.plane_polygons import PlanePolygon, loops_are_simple
+from core.plane_polygons import PlanePolygon
 from tests.box_room import PLANES
 from tests.core.test_plane_polygons import box_room_planar, polygons_of
 

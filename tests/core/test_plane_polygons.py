@@ -8,17 +8,10 @@ import functools
 import numpy as np
 import pytest
 
+from core.loop_geometry import loops_are_simple, point_in_loop, signed_area
 from core.meshing import extract_mesh
 from core.planarize import planarize
-from core.plane_polygons import (
-    PlanePolygon,
-    fit_plane,
-    loops_are_simple,
-    mesh_polygons,
-    plane_basis,
-    point_in_loop,
-    signed_area,
-)
+from core.plane_polygons import PlanePolygon, fit_plane, mesh_polygons, plane_basis
 from core.tsdf import TSDFParams, fuse_tsdf
 from tests.box_room import PLANES, TABLE_MAX, TABLE_MIN, K, camera_path, look_at, render_depth
 from tests.meshes import grid
