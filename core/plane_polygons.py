@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# signed_area and point_in_loop are also used from here (airplanes_blender/plane_cleanup.py).
 from .loop_geometry import (
     fit_loop_edges,
     loop_areas,

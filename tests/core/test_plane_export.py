@@ -62,6 +62,16 @@ def test_round_trip_keeps_shared_edges(tmp_path):
     assert wall.area() == pytest.approx(back["planes"][names.index("Wall_x0")]["area"])
 
 
+def test_extra_keys_survive_a_round_trip(tmp_path):
+    """Writers may add their own keys (Blender adds the capture-frame plane); readers keep them."""
+    doc = room_document(closed=False)
+    doc["planes"][0]["capture_offset"] = 1.25
+    doc["producer"] = "test"
+    write_planes_document(tmp_path / "p.json", doc)
+    back = read_planes_document(tmp_path / "p.json")
+    assert back["planes"][0]["capture_offset"] == 1.25 and back["producer"] == "test"
+
+
 def test_a_plane_without_polygons_takes_the_record_plane():
     doc = planes_document([[]], [{"id": 3, "name": "Plane.003", "kind": "other",
                                   "color": [1, 0, 0], "normal": [0, 1, 0], "offset": -2.0}])
