@@ -369,3 +369,24 @@ def test_a_plane_too_small_to_simplify_leaves_all_unchanged(tmp_path, write_resu
     with pytest.raises(RuntimeError, match="no polygon left at a tolerance of 0.02 m"):
         bpy.ops.airplanes.simplify_planes(tolerance=0.02)
     assert len(big.data.vertices) == 9 and not big.get("clean_outline")
+
+
+def _wall_with_window() -> dict:
+    """The wall x = 0, 3 m wide and 2 m high on a 5 cm grid, with a 1 x 1 m window cut out."""
+    v, f = grid((0, 0, 0), (0, 3, 0), (0, 0, 2), 61, 41)
+    centre = v[f].mean(axis=1)
+    window = (np.abs(centre[:, 1] - 1.5) < 0.5) & (np.abs(centre[:, 2] - 1.0) < 0.5)
+    return {"vertices": v, "faces": f[~window], "normal": (1, 0, 0), "offset": 0.0,
+            "area": 5.0}
+
+
+def test_simplify_keeps_a_window_as_a_hole(ext, tmp_path, write_result):
+    (wall,) = _import(_result(tmp_path, write_result, [_wall_with_window()]))
+    _select([wall])
+    assert bpy.ops.airplanes.simplify_planes(tolerance=0.02) == {"FINISHED"}
+    assert _mesh_area(wall) == pytest.approx(5.0, rel=0.01)
+    assert len(wall.data.vertices) == 8  # the outline's 4 corners and the window's 4
+    (outline,) = ext("airplanes_blender.plane_cleanup").plane_polygons(
+        wall, _capture_points(wall), np.asarray(wall["normal"]), wall["offset"], 0.02)
+    assert len(outline.outer) == 4 and [len(h) for h in outline.holes] == [4]
+    assert outline.area() == pytest.approx(5.0, rel=0.01)
