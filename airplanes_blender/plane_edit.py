@@ -191,7 +191,6 @@ def set_color(obj: bpy.types.Object, rgb: tuple[float, float, float]) -> None:
         obj.active_material = material
     set_base_color(material, rgba)
     obj.color = rgba
-    obj["color"] = list(rgba[:3])
 
 
 def recolor(objects: list[bpy.types.Object], single: tuple[float, float, float] | None = None,
