@@ -120,13 +120,13 @@ def plane_polygons(obj: bpy.types.Object, points: np.ndarray, normal: np.ndarray
         polys = face_outline(points, *polygons(obj.data), normal, offset)
         if polys:
             return polys
-    return _mesh_polygons(obj.name, points, triangles(obj.data), normal, offset, tolerance)
+    return mesh_part_polygons(obj.name, points, triangles(obj.data), normal, offset, tolerance)
 
 
 def simplify_planes(objects: list[bpy.types.Object], tolerance: float = 0.02) -> int:
     """Replace each plane's faces by its clean polygons (capture frame, on its stored plane).
     All are computed before any is changed: one that fails leaves every plane as it was."""
-    polys = [_mesh_polygons(o.name, capture_vertices(o), triangles(o.data), *plane_of(o),
+    polys = [mesh_part_polygons(o.name, capture_vertices(o), triangles(o.data), *plane_of(o),
                             tolerance) for o in objects]
     for obj, mine in zip(objects, polys):
         store_plane(obj, *polygons_to_mesh(mine), *plane_of(obj))
@@ -134,8 +134,10 @@ def simplify_planes(objects: list[bpy.types.Object], tolerance: float = 0.02) ->
     return len(objects)
 
 
-def _mesh_polygons(name: str, points: np.ndarray, tris: np.ndarray, normal: np.ndarray,
-                   offset: float, tolerance: float) -> list[PlanePolygon]:
+def mesh_part_polygons(name: str, points: np.ndarray, tris: np.ndarray, normal: np.ndarray,
+                       offset: float, tolerance: float) -> list[PlanePolygon]:
+    """``mesh_polygons`` of one plane's triangles; PlaneCleanupError naming ``name`` when it
+    fails or leaves nothing."""
     try:
         polys = mesh_polygons(points, tris, normal, offset, tolerance)
     except ValueError as exc:

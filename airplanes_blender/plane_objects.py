@@ -149,12 +149,27 @@ def plane_of(obj: bpy.types.Object) -> tuple[np.ndarray, float]:
     return np.asarray(obj["normal"], np.float64), float(obj["offset"])
 
 
-def world_plane(obj: bpy.types.Object) -> tuple[np.ndarray, float]:
-    """The stored plane equation carried to world coordinates (``n_w . x_w + d_w = 0``)."""
-    normal, offset = plane_of(obj)
-    frame = np.array(frame_matrix(obj), np.float64)
-    inv = np.linalg.inv(frame)
-    # A plane transforms with the inverse transpose: [n_w, d_w] = inv(F)^T [n, d].
-    h = inv.T @ np.append(normal, offset)
+def carry_plane(normal: np.ndarray, offset: float, m: np.ndarray) -> tuple[np.ndarray, float]:
+    """The plane ``n . x + offset = 0`` carried through the 4x4 affine ``m``."""
+    # A plane transforms with the inverse transpose: [n', d'] = inv(m)^T [n, d].
+    h = np.linalg.inv(m).T @ np.append(np.asarray(normal, np.float64), offset)
     scale = np.linalg.norm(h[:3])
     return h[:3] / scale, float(h[3] / scale)
+
+
+def world_plane(obj: bpy.types.Object) -> tuple[np.ndarray, float]:
+    """The stored plane equation carried to world coordinates (``n_w . x_w + d_w = 0``)."""
+    return carry_plane(*plane_of(obj), np.array(frame_matrix(obj), np.float64))
+
+
+def is_plane_mesh(obj: bpy.types.Object | None) -> bool:
+    """An object imported as one mesh for all planes (a material slot per plane, the material
+    holding the plane's properties in the mesh's own coordinates)."""
+    return obj is not None and obj.type == "MESH" and "airplanes_planes" in obj
+
+
+def triangle_slots(mesh: bpy.types.Mesh) -> np.ndarray:
+    """(T,) material slot of each of ``triangles(mesh)``."""
+    slots = np.empty(len(mesh.loop_triangles), np.int32)
+    mesh.loop_triangles.foreach_get("material_index", slots)
+    return slots

@@ -5,10 +5,12 @@ from __future__ import annotations
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
-from ..airplanes_blender.plane_cleanup import PlaneCleanupError
-from ..airplanes_blender.plane_edit import planes_in
 from ..airplanes_blender.plane_export_blender import export_planes
-from ..airplanes_blender.plane_objects import selected_planes
+from ..airplanes_blender.plane_objects import is_plane, is_plane_mesh
+
+
+def _exportable(objects) -> list[bpy.types.Object]:
+    return [o for o in objects if is_plane(o) or is_plane_mesh(o)]
 
 
 class AIRPLANES_OT_export_planes(bpy.types.Operator, ExportHelper):
@@ -27,16 +29,16 @@ class AIRPLANES_OT_export_planes(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        if context.scene is None or not planes_in(context.scene):
+        if context.scene is None or not _exportable(context.scene.objects):
             cls.poll_message_set("No AirPlanes planes in the scene (import a result first)")
             return False
         return True
 
     def execute(self, context: bpy.types.Context) -> set[str]:
-        planes = selected_planes(context) or planes_in(context.scene)
+        planes = _exportable(context.selected_objects) or _exportable(context.scene.objects)
         try:
             doc = export_planes(planes, bpy.path.abspath(self.filepath), self.tolerance)
-        except (PlaneCleanupError, OSError) as exc:
+        except (ValueError, OSError) as exc:  # PlaneCleanupError, a bad document, disk
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         self.report({"INFO"}, f"Exported {len(doc['planes'])} planes to {self.filepath}")

@@ -94,3 +94,25 @@ def test_export_needs_planes_in_the_scene(tmp_path):
     assert not bpy.ops.airplanes.export_planes.poll()
     with pytest.raises(RuntimeError, match="No AirPlanes planes in the scene"):
         bpy.ops.airplanes.export_planes(filepath=str(tmp_path / "x.json"))
+
+
+def test_one_mesh_import_exports_a_plane_per_material_slot(room_result, tmp_path):
+    from core.plane_export import read_planes_document
+
+    _import_room(room_result)
+    bpy.ops.airplanes.export_planes(filepath=str(tmp_path / "objects.json"))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.context.scene.airplanes.one_mesh = True
+    bpy.ops.airplanes.import_result(directory=str(room_result))
+    bpy.ops.object.select_all(action="DESELECT")  # none selected: everything
+    assert bpy.ops.airplanes.export_planes(filepath=str(tmp_path / "mesh.json")) == {"FINISHED"}
+    objects, mesh = (read_planes_document(tmp_path / f"{n}.json")["planes"]
+                     for n in ("objects", "mesh"))
+    assert [p["name"] for p in mesh] == ["Floor", "Wall", "Plane.002"]
+    by_id = {p["id"]: p for p in objects}
+    for plane in mesh:  # the same planes, in the same world coordinates, either way
+        other = by_id[plane["id"]]
+        assert plane["kind"] == other["kind"] and plane["color"] == other["color"]
+        assert plane["normal"] == pytest.approx(other["normal"], abs=1e-6)
+        assert plane["offset"] == pytest.approx(other["offset"], abs=1e-5)
+        assert plane["area"] == pytest.approx(other["area"], rel=1e-4)
