@@ -118,18 +118,21 @@ def _vertex_components(n_vertices: int, a: np.ndarray, b: np.ndarray) -> np.ndar
 
 def connected_parts(n_vertices: int, sizes: np.ndarray, loops: np.ndarray) -> np.ndarray:
     """(F,) part index per face (faces as ``plane_objects.polygons`` gives them): faces that
-    share a vertex are in one part."""
+    share a vertex are in one part; part 0 has the most faces."""
     if len(sizes) == 0:
         return np.zeros(0, np.int64)
     starts = face_starts(sizes)
     first = np.repeat(loops[starts], sizes)  # every corner joined to its face's first corner
     roots = _vertex_components(n_vertices, first, loops)
     _, part = np.unique(roots[loops[starts]], return_inverse=True)
-    return part.reshape(-1)
+    by_size = np.argsort(-np.bincount(part.reshape(-1)), kind="stable")
+    rank = np.empty_like(by_size)
+    rank[by_size] = np.arange(len(by_size))
+    return rank[part.reshape(-1)]
 
 
 def split_plane(obj: bpy.types.Object) -> list[bpy.types.Object]:
-    """Split ``obj`` into its connected parts (faces sharing a vertex); the first part stays in
+    """Split ``obj`` into its connected parts (faces sharing a vertex); the largest stays in
     ``obj``, each other becomes a new plane object with its own id and colour. The plane
     equation is kept; area and vertex count are recomputed. Returns all parts' objects."""
     points = capture_vertices(obj)

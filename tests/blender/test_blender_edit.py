@@ -140,19 +140,23 @@ def test_every_edit_is_undoable_and_merge_is_undone(ext, tmp_path, write_result)
     assert list(bpy.data.objects[names[0]]["normal"]) == pytest.approx(normal)
 
 
-def _patches(count: int) -> dict:
-    """``count`` separate 3x3-vertex patches of the floor z = 0, 2 m apart."""
-    grids = [grid((2.0 * k, 0, 0), (1, 0, 0), (0, 1, 0), 3, 3) for k in range(count)]
+def _patches(count: int, densest: int = 3) -> dict:
+    """``count`` separate 1 x 1 m patches of the floor z = 0, 2 m apart, of 3x3 vertices, the
+    last of ``densest`` x ``densest``."""
+    grids = [grid((2.0 * k, 0, 0), (1, 0, 0), (0, 1, 0), densest if k == count - 1 else 3,
+                  densest if k == count - 1 else 3) for k in range(count)]
+    base = np.cumsum([0] + [len(g[0]) for g in grids])
     v = np.concatenate([g[0] for g in grids])
-    f = np.concatenate([g[1] + 9 * k for k, g in enumerate(grids)])
+    f = np.concatenate([g[1] + b for g, b in zip(grids, base)])
     return {"vertices": v, "faces": f, "normal": (0, 0, 1), "offset": 0.0, "kind": "floor",
             "area": float(count)}
 
 
 def test_split_gives_one_plane_per_connected_part(tmp_path, write_result):
-    (floor,) = _import(_result(tmp_path, write_result, [_patches(3)]))
+    (floor,) = _import(_result(tmp_path, write_result, [_patches(3, densest=5)]))
     _select([floor])
     assert bpy.ops.airplanes.split_plane() == {"FINISHED"}
+    assert floor.name == "Floor" and floor["vertex_count"] == 25  # the largest part stays
     parts = sorted((o for o in bpy.context.scene.objects if "plane_id" in o),
                    key=lambda o: o.location.x)
     assert len(parts) == 3
@@ -160,7 +164,7 @@ def test_split_gives_one_plane_per_connected_part(tmp_path, write_result):
     assert len({o.active_material.name for o in parts}) == 3
     assert len({tuple(o.color) for o in parts}) == 3
     for k, part in enumerate(parts):
-        assert part["vertex_count"] == 9 and len(part.data.polygons) == 8
+        assert len(part.data.vertices) == part["vertex_count"] == (25 if k == 2 else 9)
         assert part["area"] == pytest.approx(1.0)
         assert part["kind"] == "floor" and list(part["normal"]) == [0.0, 0.0, 1.0]
         assert _capture_points(part)[:, 0].min() == pytest.approx(2.0 * k, abs=1e-5)
