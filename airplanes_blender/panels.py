@@ -6,6 +6,7 @@ import bpy
 
 from . import reconstruction
 from .compat import has_progress_widget
+from .plane_objects import is_plane, selected_planes
 
 
 class VIEW3D_PT_airplanes(bpy.types.Panel):
@@ -100,6 +101,7 @@ class VIEW3D_PT_airplanes_edit(bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
+        self._draw_active(layout, context)
         col = layout.column(align=True)
         col.label(text="Edit", icon="EDITMODE_HLT")
         row = col.row(align=True)
@@ -130,6 +132,19 @@ class VIEW3D_PT_airplanes_edit(bpy.types.Panel):
         row.operator("airplanes.export_planes", text="Planes (.json)")
         if hasattr(bpy.ops.wm, "obj_export"):
             row.operator("wm.obj_export", text="Mesh (.obj)").export_selected_objects = True
+
+    @staticmethod
+    def _draw_active(layout: bpy.types.UILayout, context: bpy.types.Context) -> None:
+        """The active plane's properties (capture frame), and how many planes are selected."""
+        box = layout.box()
+        active = context.active_object
+        if is_plane(active):
+            n = active["normal"]
+            box.label(text=f"{active.name}: {active.get('kind') or 'plane'}, "
+                           f"{active.get('area', 0.0):.2f} m²", icon="MESH_PLANE")
+            box.label(text=f"n ({n[0]:.2f}, {n[1]:.2f}, {n[2]:.2f}), d {active['offset']:.3f} "
+                           "(capture frame)")
+        box.label(text=f"{len(selected_planes(context))} plane(s) selected")
 
 
 _CLASSES = (VIEW3D_PT_airplanes, VIEW3D_PT_airplanes_edit)
