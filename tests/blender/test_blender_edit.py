@@ -120,6 +120,14 @@ def test_merge_needs_two_planes_and_says_so(tmp_path, write_result):
     bpy.ops.object.select_all(action="DESELECT")
     with pytest.raises(RuntimeError, match="Select one or more AirPlanes plane"):
         bpy.ops.airplanes.refit_plane()
+    # Planes of two results (two frames) are not merged: the error says why, nothing changes.
+    before = set(bpy.data.objects)
+    _import(_result(tmp_path, write_result, [_wall_half(0.0, 3.0)], name="other"))
+    (other,) = [o for o in set(bpy.data.objects) - before if "plane_id" in o]
+    _select([a, other])
+    with pytest.raises(RuntimeError, match="different frames"):
+        bpy.ops.airplanes.merge_planes()
+    assert len([o for o in bpy.data.objects if "plane_id" in o]) == 3
 
 
 def test_every_edit_is_undoable_and_merge_is_undone(ext, tmp_path, write_result):
