@@ -41,6 +41,7 @@ def polygon_faces(polygon: PlanePolygon) -> tuple[np.ndarray, np.ndarray, np.nda
     faces = [list(range(s, e)) for s, e in zip(bounds[:-1], bounds[1:])]
     verts, _edges, out_faces, *_ = delaunay_2d_cdt(coords, [], faces, _CDT_NGONS_NO_HOLES,
                                                    _CDT_EPSILON)
+    # CDT takes and gives Python sequences; a clean polygon has tens of vertices, not thousands.
     uv = np.array([v[:] for v in verts], np.float64).reshape(-1, 2)
     sizes = np.array([len(f) for f in out_faces], np.int32)
     index = np.array([i for f in out_faces for i in f], np.int32)
