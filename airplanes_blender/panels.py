@@ -34,10 +34,12 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
         row = box.row(align=True)
         row.prop(settings, "up_axis")
         row.prop(settings, "scale")
+        box.prop(settings, "depth")
         if settings.method != "geometry":
             box.prop(settings, "cues")
             if settings.cues == "learned":
                 box.prop(settings, "weights")
+            box.prop(settings, "planar_threshold")
         if settings.method == "airplanes":
             row = box.row(align=True)
             row.prop(settings, "online")

@@ -30,6 +30,12 @@ UP_ITEMS = [(a, a if a != "auto" else "Auto", d) for a, d in [
     ("-z", "Capture's -Z is up"), ("+y", "Capture's +Y is up"), ("-y", "Capture's -Y is up (OpenCV)"),
     ("+x", "Capture's +X is up"), ("-x", "Capture's -X is up")]]
 
+DEPTH_ITEMS = [
+    ("auto", "Auto", "The capture's depth images when it has them, else multi-view stereo"),
+    ("sensor", "Sensor", "The capture's depth images (fails on a capture without depth)"),
+    ("mvs", "Multi-view Stereo", "Depth from the posed colour images alone (ignores depth images)"),
+]
+
 STATUS_ITEMS = [
     ("IDLE", "Idle", "No reconstruction has run yet"),
     ("RUNNING", "Running", "The worker is running"),
@@ -60,6 +66,12 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
     weights: bpy.props.StringProperty(
         name="Weights", subtype="FILE_PATH",
         description="Cue-network weights file (loaded safely, tensors only) for Learned cues")
+    depth: bpy.props.EnumProperty(name="Depth", items=DEPTH_ITEMS, default=_D.depth,
+                                  description="Where the depth that is fused comes from")
+    planar_threshold: bpy.props.FloatProperty(
+        name="Planar Threshold", default=_D.planar_threshold, min=0.0, max=1.0, subtype="FACTOR",
+        description=("AirPlanes methods: leave out of the mesh what is less likely than this to "
+                     "be planar (clutter); 0 keeps everything"))
     voxel_size: bpy.props.FloatProperty(
         name="Voxel Size", default=_D.voxel_size, min=0.005, soft_max=0.2, max=1.0, step=1,
         precision=3, subtype="DISTANCE", unit="LENGTH",
@@ -105,7 +117,8 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
             voxel_size=self.voxel_size, max_depth=self.max_depth,
             max_keyframes=self.max_keyframes, min_translation=self.keyframe_translation,
             min_rotation_deg=self.keyframe_rotation, up=self.up_axis, scale=self.scale,
-            online=self.online and self.method == "airplanes", online_every=self.online_every)
+            online=self.online and self.method == "airplanes", online_every=self.online_every,
+            depth=self.depth, planar_threshold=self.planar_threshold)
 
 
 def settings(context: bpy.types.Context | None = None) -> AirPlanesSettings:

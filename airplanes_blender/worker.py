@@ -80,6 +80,8 @@ class ReconstructParams:
     scale: float = _D.scale
     online: bool = False  # --online: live planes while it runs (AirPlanes method only)
     online_every: int = _D.online_every
+    depth: str = _D.depth  # auto | sensor | mvs (multi-view stereo from the colour images)
+    planar_threshold: float = _D.planar_threshold  # AirPlanes methods; 0 keeps every voxel
 
 
 def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.PathLike,
@@ -91,9 +93,9 @@ def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.P
             "--max-depth", f"{params.max_depth:g}",
             "--keyframe-translation", f"{params.min_translation:g}",
             "--keyframe-rotation", f"{params.min_rotation_deg:g}",
-            "--up", params.up, "--scale", f"{params.scale:g}"]
+            "--up", params.up, "--scale", f"{params.scale:g}", "--depth", params.depth]
     if params.method != "geometry":
-        argv += ["--cues", params.cues]
+        argv += ["--cues", params.cues, "--planar-threshold", f"{params.planar_threshold:g}"]
         if params.weights:
             argv += ["--weights", params.weights]
     if params.max_keyframes > 0:

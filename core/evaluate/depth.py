@@ -27,7 +27,8 @@ def depth_errors(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray) -> dict:
     return out
 
 
-def depth_metrics(raw: np.ndarray, mask: np.ndarray, gt: np.ndarray, max_depth: float = 5.0) -> dict:
+def depth_metrics(raw: np.ndarray, mask: np.ndarray, gt: np.ndarray,
+                  max_depth: float = 5.0) -> dict:
     """Metrics of ``raw`` depth (N, H, W) against ``gt`` on all valid pixels ("all"), on those
     ``mask`` keeps ("masked"), and the fraction it keeps ("kept")."""
     valid = (gt > 0) & (gt <= max_depth) & np.isfinite(gt)
@@ -41,8 +42,8 @@ def pooled(rows: list[dict]) -> dict:
     out: dict = {}
     for part in ("all", "masked"):
         w = np.array([r[part]["pixels"] for r in rows], float)
-        out[part] = {k: float(np.nansum([r[part][k] * wi for r, wi in zip(rows, w)]) / max(w.sum(), 1))
-                     for k in rows[0][part] if k != "pixels"}
+        out[part] = {k: float(np.nansum([r[part][k] * wi for r, wi in zip(rows, w)])
+                              / max(w.sum(), 1)) for k in rows[0][part] if k != "pixels"}
         out[part]["pixels"] = int(w.sum())
     w_all = np.array([r["all"]["pixels"] for r in rows], float)
     out["kept"] = float(sum(r["kept"] * wi for r, wi in zip(rows, w_all)) / max(w_all.sum(), 1))

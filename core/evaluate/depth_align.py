@@ -24,7 +24,8 @@ def edge_maps(grey: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return mag, edges.astype(np.float32)
 
 
-def best_shift(greys: np.ndarray, depths: np.ndarray, radius: int = 8) -> tuple[tuple[int, int], np.ndarray]:
+def best_shift(greys: np.ndarray, depths: np.ndarray,
+               radius: int = 8) -> tuple[tuple[int, int], np.ndarray]:
     """The (dx, dy) shift of the depth images that maximises the colour edge strength summed over
     their discontinuities, over all frames; and the (2r+1, 2r+1) score map (rows dy, cols dx)."""
     score = np.zeros((2 * radius + 1, 2 * radius + 1))

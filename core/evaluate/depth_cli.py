@@ -25,7 +25,8 @@ from .depth import depth_metrics, pooled
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m core evaluate-depth",
-                                description="Score multi-view stereo depth against a capture's depth.")
+                                description="Score multi-view stereo depth against a "
+                                            "capture's depth.")
     p.add_argument("captures", nargs="+", help="capture folders with depth images")
     p.add_argument("--width", type=int, default=256, help="MVS working width (default 256)")
     p.add_argument("--max-keyframes", type=int, default=None)
@@ -48,7 +49,8 @@ def ground_truth(capture, keep: list[int], size: tuple[int, int]) -> np.ndarray:
         if clean.is_file():
             frame = replace(frame, depth_path=clean)
         if frame.depth_path is None:
-            raise AirPlanesError(f"{capture.root}: frame {frame.name} has no depth image to score against")
+            raise AirPlanesError(
+                f"{capture.root}: frame {frame.name} has no depth image to score against")
         out.append(load_depth(capture, frame, size))
     return np.stack(out)
 
@@ -109,8 +111,9 @@ def main(argv: list[str]) -> int:
                   f"{fmt(al['against_registered'])}", flush=True)
     if rows:
         total = pooled(rows)
-        print(f"pooled ({len(rows)} captures) | {sum(r['keyframes'] for r in rows)} | {fmt(total)} | "
-              f"{np.median([r['seconds']['per_keyframe'] for r in rows]):.2f} (median)")
+        n_key = sum(r["keyframes"] for r in rows)
+        median = np.median([r["seconds"]["per_keyframe"] for r in rows])
+        print(f"pooled ({len(rows)} captures) | {n_key} | {fmt(total)} | {median:.2f} (median)")
         if args.json:
             Path(args.json).write_text(json.dumps({"pooled": total, "captures": rows}, indent=1))
     return 1 if failed else 0

@@ -37,8 +37,8 @@ def consistent_views(depth: torch.Tensor, K: torch.Tensor, pose: torch.Tensor,
     back = torch.einsum("mij,mpj->mpi", torch.linalg.inv(K_others), pix) * d_other[..., None]
     world = torch.einsum("mij,mpj->mpi", pose_others[:, :3, :3], back) + pose_others[:, None, :3, 3]
     uv_back, z_back = project(world, K, torch.linalg.inv(pose))
-    v, u = torch.meshgrid(torch.arange(h, device=depth.device), torch.arange(w, device=depth.device),
-                          indexing="ij")
+    dev = depth.device
+    v, u = torch.meshgrid(torch.arange(h, device=dev), torch.arange(w, device=dev), indexing="ij")
     here = torch.stack([u.reshape(-1), v.reshape(-1)], -1).to(depth)
     err = (uv_back - here).norm(dim=-1)
     d = depth.reshape(1, -1)

@@ -24,7 +24,8 @@ def view_overlap(points: np.ndarray, Ks: np.ndarray, poses: np.ndarray,
     """(R, F) fraction of each reference's ``points`` (R, P, 3) that frame f sees in its image."""
     w, h = size
     world_to_cam = np.linalg.inv(poses)  # (F, 4, 4)
-    cam = np.einsum("fij,rpj->rfpi", world_to_cam[:, :3, :3], points) + world_to_cam[None, :, None, :3, 3]
+    cam = (np.einsum("fij,rpj->rfpi", world_to_cam[:, :3, :3], points)
+           + world_to_cam[None, :, None, :3, 3])
     z = cam[..., 2]
     pix = np.einsum("fij,rfpj->rfpi", Ks, cam)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -37,7 +37,8 @@ class MVSParams:
 
     def check(self) -> "MVSParams":
         if not 0 < self.min_depth < self.max_depth:
-            raise ValueError(f"MVS depth range must be 0 < min < max, got {self.min_depth}-{self.max_depth}")
+            raise ValueError("MVS depth range must be 0 < min < max, got "
+                             f"{self.min_depth}-{self.max_depth}")
         if self.n_bins < 3:
             raise ValueError(f"MVS needs at least 3 depth bins, got {self.n_bins}")
         if self.n_sources < 1:

@@ -44,7 +44,8 @@ def winner_take_all(cost: torch.Tensor, inv_bins: torch.Tensor, ref: torch.Tenso
     step = float(inv_bins[1] - inv_bins[0])
     idx, c1, inv, interior = subbin_minimum(cost, float(inv_bins[0]), step)
     bins = torch.arange(D, device=cost.device)[:, None, None]
-    runner_up = cost.masked_fill((bins - idx).abs() <= MARGIN_BINS, float("inf")).amin(0, keepdim=True)
+    near = (bins - idx).abs() <= MARGIN_BINS
+    runner_up = cost.masked_fill(near, float("inf")).amin(0, keepdim=True)
     margin = runner_up - c1
     texture = local_std(ref, params.ncc_radius)
     confident = (interior[0] & (c1[0] < params.max_cost) & (margin[0] > params.min_margin)

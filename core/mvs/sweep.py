@@ -12,7 +12,8 @@ from ..errors import MemoryBudgetError
 from .filters import box_filter, normalize_local
 from .params import MVSParams
 
-NCC_EPS = 1e-6  # grey variance floor (std 0.001, a quarter of an 8-bit level): flat windows get NCC ~ 0
+# Grey variance floor (std 0.001, a quarter of an 8-bit level): flat windows get NCC ~ 0.
+NCC_EPS = 1e-6
 
 
 def inverse_depth_bins(params: MVSParams) -> np.ndarray:

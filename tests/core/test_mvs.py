@@ -150,7 +150,8 @@ def write_capture(folder, scene, with_depth: bool):
     np.savetxt(folder / "camera-intrinsics.txt", K)
     for i, (img, z, pose) in enumerate(zip(images, depths, P)):
         name = folder / f"frame-{i:06d}"
-        cv2.imwrite(f"{name}.color.png", np.repeat((img * 255).round().astype(np.uint8)[..., None], 3, 2))
+        grey = (img * 255).round().astype(np.uint8)
+        cv2.imwrite(f"{name}.color.png", np.repeat(grey[..., None], 3, 2))
         np.savetxt(f"{name}.pose.txt", pose)
         if with_depth:
             cv2.imwrite(f"{name}.depth.png", (z * 1000).round().astype(np.uint16))
@@ -169,9 +170,11 @@ def test_worker_mvs_on_a_capture_without_depth(repo_root, scene, tmp_path):
     proc, last = worker(repo_root, capture, tmp_path / "out", "--method", "geometry")
     assert proc.returncode == 0, proc.stderr[-2000:] + str(last)
     report = json.loads((tmp_path / "out" / "report.json").read_text())
-    assert report["config"]["depth"] == "auto" and report["substage_seconds"]["mvs"]["size"] == [128, 96]
+    assert report["config"]["depth"] == "auto"
+    assert report["substage_seconds"]["mvs"]["size"] == [128, 96]
     planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
-    wall = [p for p in planes if abs(p["normal"][2]) > 0.99 and abs(abs(p["offset"]) - WALL_Z) < 0.05]
+    wall = [p for p in planes
+            if abs(p["normal"][2]) > 0.99 and abs(abs(p["offset"]) - WALL_Z) < 0.05]
     assert len(wall) == 1
     proc, last = worker(repo_root, capture, tmp_path / "bad", "--depth", "sensor")
     assert proc.returncode == 1 and "--depth sensor" in last["message"]
