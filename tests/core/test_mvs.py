@@ -190,3 +190,23 @@ def test_worker_depth_mvs_ignores_the_depth_files(repo_root, scene, tmp_path):
     planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
     assert any(abs(abs(p["offset"]) - WALL_Z) < 0.05 for p in planes)
     assert not any(abs(abs(p["offset"]) - 0.7) < 0.05 for p in planes)
+
+
+def test_worker_mvs_on_a_nerfstudio_capture(repo_root, scene, tmp_path):
+    images, _, P = scene
+    folder = tmp_path / "ns"
+    (folder / "images").mkdir(parents=True)
+    frames = []
+    for i, (img, pose) in enumerate(zip(images, P)):
+        grey = (img * 255).round().astype(np.uint8)
+        cv2.imwrite(str(folder / "images" / f"{i:03d}.png"), np.repeat(grey[..., None], 3, 2))
+        gl = pose @ np.diag([1.0, -1.0, -1.0, 1.0])  # OpenCV camera axes -> OpenGL's
+        frames.append({"file_path": f"images/{i:03d}.png", "transform_matrix": gl.tolist()})
+    (folder / "transforms.json").write_text(json.dumps({
+        "fl_x": K[0, 0], "fl_y": K[1, 1], "cx": K[0, 2] + 0.5, "cy": K[1, 2] + 0.5,
+        "w": SIZE[0], "h": SIZE[1], "frames": frames}))
+    proc, last = worker(repo_root, folder, tmp_path / "out", "--method", "geometry")
+    assert proc.returncode == 0, proc.stderr[-2000:] + str(last)
+    planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
+    assert any(abs(p["normal"][2]) > 0.99 and abs(abs(p["offset"]) - WALL_Z) < 0.05
+               for p in planes)
