@@ -99,12 +99,16 @@ def stereo_depths(grey: Callable[[int], np.ndarray], Ks: np.ndarray, poses: np.n
 
         budget = default_memory_budget()
     chunk = check_memory(len(needed), len(refs), size, p, budget)
+    t_load = time.perf_counter()
     images = {i: grey(i) for i in needed}
+    t_load = time.perf_counter() - t_load
     threads = torch.get_num_threads()
     if dev.type == "cpu" and p.cpu_threads is not None:
         torch.set_num_threads(max(1, int(p.cpu_threads)))
     try:
-        return _stereo(images, Ks, poses, size, refs, sources, p, chunk, dev, progress, names)
+        result = _stereo(images, Ks, poses, size, refs, sources, p, chunk, dev, progress, names)
+        result.seconds.update(load_images=t_load, images=len(images))
+        return result
     finally:
         torch.set_num_threads(threads)
 
@@ -115,7 +119,7 @@ def _stereo(images, Ks, poses, size, refs, sources, p: MVSParams, chunk: int, de
     R = len(refs)
     raw = np.zeros((R, h, w), np.float32)
     confident = np.zeros((R, h, w), bool)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i, (ref, srcs) in enumerate(zip(refs, sources)):  # one keyframe's sweep per step
         if len(srcs):
             est = sweep_keyframe(ref, srcs, images, Ks, poses, p, chunk, dev)
@@ -125,12 +129,14 @@ def _stereo(images, Ks, poses, size, refs, sources, p: MVSParams, chunk: int, de
     t1 = time.perf_counter()
     mask = geometric_mask(np.where(confident, raw, 0), Ks[refs], poses[refs], size, p, dev)
     mask &= confident
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     if progress is not None:
         progress(1.0, "multi-view stereo done")
     return StereoResult(np.where(mask, raw, 0).astype(np.float32), raw, confident, mask, sources,
                         {"sweep": t1 - t0, "consistency": t2 - t1,
                          "sweep_per_keyframe": (t1 - t0) / max(R, 1),
+                         # CPU seconds of this process: less disturbed by other jobs than wall time
+                         "cpu_per_keyframe": (c2 - c0) / max(R, 1),
                          "per_keyframe": (t2 - t0) / max(R, 1), "size": [w, h],
                          "kept_fraction": float(mask.mean()) if mask.size else 0.0})
 
