@@ -16,6 +16,7 @@ import bpy
 from mathutils import Matrix
 import numpy as np
 
+from ..core.gravity import kind_name
 from .compat import set_base_color
 from .result_data import PlaneRecord, ResultData, ResultError, read_result
 
@@ -28,18 +29,11 @@ class ImportedPlanes:
     objects: list[bpy.types.Object]
 
 
-# Kinds that say nothing a name should carry: such planes are named by id.
-_UNNAMED_KINDS = {"", "other", "unknown", "none"}
-
-
 def plane_name(plane: PlaneRecord) -> str:
     """"Floor", "Wall", "Table top" from the plane's kind, else "Plane.007" from its id.
 
     Blender numbers repeats itself (Wall, Wall.001...)."""
-    kind = plane.kind.replace("_", " ").strip()
-    if kind.lower() not in _UNNAMED_KINDS:
-        return kind.capitalize()
-    return f"Plane.{plane.id:03d}"
+    return kind_name(plane.kind, plane.id)
 
 
 def _fallback_color(plane_id: int) -> tuple[float, float, float]:

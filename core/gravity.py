@@ -16,8 +16,9 @@ Kinds of planes (``n . x + d = 0`` with normals facing free space, as the planar
 ``horizontal`` when ``|n . up| > cos 15 deg``, ``wall`` when ``|n . up| < sin 15 deg``, else
 ``other``; among the horizontal ones, ``floor`` is the lowest large upward-facing plane (and any
 upward-facing plane at its height), ``ceiling`` the highest large downward-facing one above it
-(and any downward-facing plane at its height); the other horizontals (table tops, shelves,
-the underside of things) stay ``horizontal``. Heights are in world units: the default
+(and any downward-facing plane at its height); upward-facing planes 0.35-1.25 m above the floor
+are ``table_top`` (tables, desks, counters); the other horizontals (shelves, the underside of
+things) stay ``horizontal``. Heights are in world units: the default
 tolerances assume metres.
 """
 
@@ -27,7 +28,22 @@ import numpy as np
 
 COS_HORIZONTAL = float(np.cos(np.deg2rad(15.0)))  # |n . up| above this: horizontal
 SIN_WALL = float(np.sin(np.deg2rad(15.0)))  # |n . up| below this: a wall
-KINDS = ("floor", "ceiling", "wall", "horizontal", "other")
+# Up-facing planes this high above the floor are table, desk and counter tops (metres).
+TABLE_TOP_HEIGHTS = (0.35, 1.25)
+KINDS = ("floor", "ceiling", "wall", "table_top", "horizontal", "other")
+
+
+# Kinds that say nothing a name should carry: such planes are named by id.
+_UNNAMED_KINDS = {"", "other", "unknown", "none"}
+
+
+def kind_name(kind: str, plane_id: int) -> str:
+    """A plane's display name: "Floor", "Wall", "Table top" from its kind, else "Plane.007" from
+    its id. Repeats are numbered by the caller (Blender does it itself: Wall, Wall.001...)."""
+    text = str(kind).replace("_", " ").strip()
+    if text.lower() in _UNNAMED_KINDS:
+        return f"Plane.{int(plane_id):03d}"
+    return text.capitalize()
 
 
 def _unit(v) -> np.ndarray:
@@ -158,6 +174,10 @@ def _kinds(cos_up, heights, floor_height, ceiling_height, height_tol, min_room_h
         ceiling = down_facing
     kinds[floor] = "floor"
     kinds[ceiling] = "ceiling"
+    if floor_height is not None:
+        lo, hi = TABLE_TOP_HEIGHTS
+        above = h - floor_height
+        kinds[up_facing & ~floor & (above >= lo) & (above <= hi)] = "table_top"
     return kinds
 
 

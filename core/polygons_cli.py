@@ -17,14 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .gravity import kind_name
 from .plane_export import planes_document, write_planes_document
 from .plane_gaps import close_gaps
 from .plane_polygons import PlanePolygon, mesh_polygons
 from .plyio import read_ply
-
-# Kinds that say nothing a name should carry: such planes are named by id (as in Blender).
-_UNNAMED_KINDS = {"", "other", "unknown", "none"}
-
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m core polygons",
@@ -95,11 +92,10 @@ def plane_names(records: list[dict]) -> list[str]:
     "Plane.007" from the id."""
     names, seen = [], {}
     for r in records:
-        kind = str(r.get("kind", "")).replace("_", " ").strip()
-        if kind.lower() in _UNNAMED_KINDS:
-            names.append(f"Plane.{int(r['id']):03d}")
+        base = kind_name(r.get("kind", ""), r["id"])
+        if base.startswith("Plane."):
+            names.append(base)
             continue
-        base = kind.capitalize()
         n = seen.get(base, 0)
         seen[base] = n + 1
         names.append(base if n == 0 else f"{base}.{n:03d}")

@@ -132,7 +132,7 @@ def _box_room_planes():
 
 
 EXPECTED = {"floor": "floor", "ceiling": "ceiling", "wall_x0": "wall", "wall_x4": "wall",
-            "wall_y0": "wall", "wall_y3": "wall", "table_top": "horizontal",
+            "wall_y0": "wall", "wall_y3": "wall", "table_top": "table_top",
             "floor_piece": "floor", "shelf_underside": "horizontal", "ramp": "other",
             "tilted_wall": "wall"}
 
@@ -154,7 +154,8 @@ def test_plane_kinds_in_a_box_room(seed):
 def test_plane_kind_single():
     up = [0, 0, 1.0]
     assert plane_kind([0, 0, 1], [0, 0, 0], up) == "floor"
-    assert plane_kind([0, 0, 1], [0, 0, 0.75], up, floor_height=0.0) == "horizontal"
+    assert plane_kind([0, 0, 1], [0, 0, 0.75], up, floor_height=0.0) == "table_top"
+    assert plane_kind([0, 0, 1], [0, 0, 1.6], up, floor_height=0.0) == "horizontal"  # a shelf
     assert plane_kind([0, 0, -1], [0, 0, 2.5], up, floor_height=0.0) == "ceiling"
     assert plane_kind([0, 0, -1], [0, 0, 1.0], up, floor_height=0.0) == "horizontal"
     assert plane_kind([0, 0, -1], [0, 0, 2.4], up, 0.0, ceiling_height=2.5) == "ceiling"

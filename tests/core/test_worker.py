@@ -72,7 +72,7 @@ def test_finds_the_box_room_planes(box_room_result):
         assert len(match) == 1, f"{name}: {len(match)} planes match"
     assert len(planes) == len(seen)  # the ceiling is never in view; nothing else is planar
     kinds = sorted(p["kind"] for p in planes)
-    assert kinds == ["floor", "horizontal", "wall", "wall", "wall", "wall"]
+    assert kinds == ["floor", "table_top", "wall", "wall", "wall", "wall"]
 
 
 def test_planar_mesh_lies_on_its_planes(box_room_result):
