@@ -39,8 +39,9 @@ def select_sources(refs: np.ndarray, Ks: np.ndarray, poses: np.ndarray, size: tu
     """For each reference frame index in ``refs``, the indices of up to ``params.n_sources``
     frames among ``candidates`` (default: all) that see most of its frustum with a useful baseline.
 
-    score = overlap * min(baseline / target, 1); frames under ``min_baseline`` or
-    ``min_overlap`` are never chosen. Returns one index array per reference, best first (possibly
+    score = overlap * min(baseline / target, target / baseline) * exp(-angle^2 / 2 angle_scale^2)
+    (best at the target baseline, falling off for shorter and longer ones and for turned views);
+    frames under ``min_baseline`` or ``min_overlap`` are never chosen. Returns one index array per reference, best first (possibly
     empty).
     """
     refs = np.asarray(refs, int)
@@ -50,7 +51,13 @@ def select_sources(refs: np.ndarray, Ks: np.ndarray, poses: np.ndarray, size: tu
     pts = frustum_points(Ks[refs], poses[refs], size, depths)
     overlap = view_overlap(pts, Ks[cand], poses[cand], size)  # (R, C)
     baseline = np.linalg.norm(poses[refs][:, None, :3, 3] - poses[cand][None, :, :3, 3], axis=-1)
-    score = overlap * np.minimum(baseline / params.target_baseline, 1.0)
+    # Viewing-direction change: wide angles change the appearance more than NCC tolerates.
+    cos = np.einsum("ri,ci->rc", poses[refs][:, :3, 2], poses[cand][:, :3, 2])
+    angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    t = params.target_baseline
+    with np.errstate(divide="ignore"):
+        score = (overlap * np.minimum(baseline / t, t / baseline)
+                 * np.exp(-0.5 * (angle / params.angle_scale_deg) ** 2))
     score[(baseline < params.min_baseline) | (overlap < params.min_overlap)] = 0
     score[refs[:, None] == cand[None, :]] = 0
     order = np.argsort(-score, axis=1, kind="stable")[:, :params.n_sources]

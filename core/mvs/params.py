@@ -14,7 +14,8 @@ class MVSParams:
     max_depth: float = DEFAULT_DEPTH_RANGE[1]
     fine_bins: int = 9  # refinement sweep: per-pixel hypotheses over +-1 bin (0: none)
     n_sources: int = 6  # source views per keyframe (4-8; the paper's tuples are 1 + 7)
-    target_baseline: float = 0.15  # metres; smaller baselines score lower
+    target_baseline: float = 0.15  # metres; smaller and larger baselines score lower
+    angle_scale_deg: float = 15.0  # sources turned by this much from the keyframe score 0.61x
     min_baseline: float = 0.02  # metres; closer frames are not used as sources
     min_overlap: float = 0.5  # fraction of the keyframe's frustum a source must see
     ncc_radius: int = 4  # matching window (2r+1)^2 (4 better than 3 on val)
