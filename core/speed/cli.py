@@ -4,29 +4,32 @@ Sections (``--sections``, all by default):
 
 - ``tsdf``: every frame of ``--capture`` (preloaded, depth cut at 3 m) fused at each ``--voxels``
   size, truncation 3 voxels: the product on one thread and on torch's default threads, Open3D
-  0.19 ``ScalableTSDFVolume`` on its default threads and on one (OMP_NUM_THREADS=1); frames/s,
-  the ratio to Open3D, both meshes' vertex counts;
+  0.19 ``ScalableTSDFVolume`` on its default threads and on one (OMP_NUM_THREADS=1), the four
+  interleaved round by round; frames/s, the ratio to Open3D, both meshes' vertex counts;
 - ``stages``: on the capture's keyframes at the first voxel size: marching cubes, the 2-D cues,
   the MLP fit, its evaluation on the vertices, geometry-only and embedding grouping, Open3D's
   ``segment_plane`` loop (10 cm, 1000 iterations, inliers removed, stop below 100) and
   ``detect_planar_patches`` on the same mesh; multi-view stereo alone when core/mvs is there;
 - ``quality``: the four groupings timed and scored (VOI, RI, SC; quality.py) on benchmark scenes
   (``--gt-scenes``; default the first ``--gt-count`` scenes of ``--gt-split``);
-- ``scaling``: the stages on ``--sizes`` evenly spaced frames of the capture and on the benchmark
-  scenes' keyframes, at every voxel size, one fresh process per row (scaling.py): time and peak
-  memory, a table and a plot (``--plot``, PNG);
 - ``offline``: the whole default reconstruction (``python -m core reconstruct``) of the capture
   with ``--offline-keyframes`` keyframes (new keyframe every 5 cm), wall time and report.json's
-  stage seconds.
+  stage seconds;
+- ``scaling``: the stages on ``--sizes`` evenly spaced frames of the capture and on the benchmark
+  scenes' keyframes, at every voxel size, one fresh process per row (scaling.py): time and peak
+  memory, a table and a plot (``--plot``, PNG). The cues and the MLP fit do not depend on the
+  voxel size: they (and the embedding grouping) run at the first voxel size only.
 
 Every timing is a median of ``--repeats`` runs after one warm-up (scaling rows: one run each).
-Writes ``speed.json`` and ``speed.md`` into ``--out`` and prints the markdown.
+Writes ``speed.json`` and ``speed.md`` into ``--out`` after every section (a long run that is
+stopped keeps what it measured) and prints the markdown at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -42,7 +45,7 @@ from .timing import load_average, timed
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_CAPTURE = REPO.parent / "shared" / "data" / "7scenes-redkitchen"
-SECTIONS = ("tsdf", "stages", "quality", "scaling", "offline")
+SECTIONS = ("tsdf", "stages", "quality", "offline", "scaling")
 SEGMENT_PLANE = {"distance": 0.10, "iterations": 1000, "min_inliers": 100, "max_planes": 100}
 
 
@@ -91,22 +94,33 @@ def default_gt_scenes(split: str, count: int) -> list[Path]:
 
 def tsdf_section(frames: Frames, peer: Open3DPeer | None, voxels: list[float], repeats: int,
                  config: ReconstructionConfig) -> list[dict]:
+    """Product and peer runs interleaved (one of each per round), so that a change in the shared
+    machine's load during the section hits both tools alike and the ratios stay fair."""
     rows = []
     for voxel in voxels:
         log(f"tsdf: {len(frames)} frames at {voxel * 100:g} cm")
-        for threads in (1, None):
-            params = stages.tsdf_params(voxel, threads, config)
-            t = timed(lambda: stages.fuse(frames, params), repeats)
-            rows.append({"tool": "product", "threads": threads or "default", "voxel": voxel,
-                         "frames": len(frames), **t.to_dict(),
-                         "frames_per_s": len(frames) / t.median,
-                         "vertices": len(stages.mesh(t.result).vertices)})
-        if peer is not None:
-            for threads in (None, 1):
+        product = {t: stages.tsdf_params(voxel, t, config) for t in (1, None)}
+        runs = {("product", t): [] for t in product}
+        for params in product.values():
+            stages.fuse(frames, params)  # warm-up
+        last: dict = {}
+        for _ in range(max(1, repeats)):
+            for t, params in product.items():
+                timing = timed(lambda: stages.fuse(frames, params), 1, 0)
+                runs["product", t].append(timing.median)
+                last["product", t] = {"vertices": len(stages.mesh(timing.result).vertices)}
+            for t in ((None, 1) if peer is not None else ()):  # its own warm-up per call
                 r = peer.tsdf(frames.depth, "capture", voxel, voxel * config.trunc_voxels,
-                              config.max_depth, repeats, threads)
-                rows.append({"tool": f"Open3D {peer.version} ScalableTSDFVolume",
-                             "threads": threads or "default", "voxel": voxel, **r})
+                              config.max_depth, 1, t)
+                runs.setdefault(("peer", t), []).append(r["median_s"])
+                last["peer", t] = r
+        for (tool, t), rs in runs.items():
+            median = statistics.median(rs)
+            name = "product" if tool == "product" else f"Open3D {peer.version} ScalableTSDFVolume"
+            rows.append({"tool": name, "threads": t or "default", "voxel": voxel,
+                         "frames": len(frames), "median_s": median, "runs_s": rs,
+                         "frames_per_s": len(frames) / median,
+                         "vertices": last[tool, t]["vertices"]})
     return rows
 
 
@@ -199,12 +213,14 @@ def scaling_section(capture: Path, scenes: list[Path], sizes: list[int], voxels:
     jobs = [(str(capture), ["--frames", str(n)]) for n in sizes]
     jobs += [(str(s), ["--keyframes"]) for s in scenes]
     rows = []
-    for voxel in voxels:
+    for k, voxel in enumerate(voxels):
         for path, how in jobs:
             out = workdir / f"scaling-{len(rows)}.json"
             log(f"scaling: {Path(path).name} {' '.join(how)} at {voxel * 100:g} cm")
             cmd = [sys.executable, "-m", "core.speed.scaling", path, *how, "--voxel", str(voxel),
                    "--mlp-iterations", str(config.mlp_iterations), "--out", str(out)]
+            if k > 0:  # the cues and the MLP do not depend on the voxel size
+                cmd.append("--no-cues")
             proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
             if proc.returncode != 0:
                 tail = " | ".join(proc.stderr.strip().splitlines()[-3:])
@@ -231,6 +247,32 @@ def offline_section(capture: Path, keyframes: int, workdir: Path,
             "total_stage_s": rep["total_seconds"], "counts": rep["counts"]}
 
 
+def run_section(name: str, a: argparse.Namespace, result: dict, peer: Open3DPeer | None,
+                scenes: list[Path], workdir: Path, config: ReconstructionConfig) -> None:
+    if name == "tsdf":
+        frames = load_frames(a.capture, colors=False, config=config)
+        result["tsdf"] = tsdf_section(frames, peer, a.voxels, a.repeats, config)
+    elif name == "stages":
+        frames = load_frames(a.capture, keyframes=True, config=config)
+        result["stages"], result["grouping"] = stages_section(
+            frames, peer, a.voxels[0], a.repeats, config)
+    elif name == "quality":
+        result["quality"] = quality_section(scenes, peer, a.voxels[0], a.repeats, config)
+    elif name == "offline":
+        result["offline"] = offline_section(a.capture, a.offline_keyframes, workdir, config)
+    elif name == "scaling":
+        result["scaling"] = scaling_section(a.capture, scenes, a.sizes, a.voxels, workdir,
+                                            config)
+
+
+def save(out: Path, result: dict) -> str:
+    """speed.json and speed.md as they stand; returns the markdown."""
+    (out / "speed.json").write_text(json.dumps(result, indent=1, default=str))
+    text = report.markdown(result)
+    (out / "speed.md").write_text(text)
+    return text
+
+
 def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     sections = [s.strip() for s in a.sections.split(",") if s.strip()]
@@ -253,25 +295,11 @@ def main(argv: list[str] | None = None) -> int:
             default_gt_scenes(a.gt_split, a.gt_count)
             if {"quality", "scaling"} & set(sections) else [])
         result["gt_scenes"] = [str(s) for s in scenes]
-        if "tsdf" in sections:
-            frames = load_frames(a.capture, colors=False, config=config)
-            result["tsdf"] = tsdf_section(frames, peer, a.voxels, a.repeats, config)
-            del frames
-        if "stages" in sections:
-            frames = load_frames(a.capture, keyframes=True, config=config)
-            result["stages"], result["grouping"] = stages_section(
-                frames, peer, a.voxels[0], a.repeats, config)
-        if "quality" in sections:
-            result["quality"] = quality_section(scenes, peer, a.voxels[0], a.repeats, config)
-        if "scaling" in sections:
-            result["scaling"] = scaling_section(a.capture, scenes, a.sizes, a.voxels, workdir,
-                                                config)
-        if "offline" in sections:
-            result["offline"] = offline_section(a.capture, a.offline_keyframes, workdir, config)
+        for name in sections:
+            run_section(name, a, result, peer, scenes, workdir, config)
+            save(a.out, result)
     result["load_average_end"] = load_average()
-    (a.out / "speed.json").write_text(json.dumps(result, indent=1, default=str))
-    text = report.markdown(result)
-    (a.out / "speed.md").write_text(text)
+    text = save(a.out, result)
     if result.get("scaling"):
         from .plot import scaling_plot
 

@@ -83,7 +83,8 @@ def scaling_plot(rows: list[dict], path: str | Path) -> Path:
                   for i, s in enumerate(STAGES)]
         _panel(img, k * W, f"{Path(capture).name}, {voxel * 100:g} cm voxels", xs_max, y_lo, y_hi,
                True, [s for s in series if s[2]], "seconds")
-    mem = [(f"{v * 100:g} cm", COLORS[i % len(COLORS)],
+    cued = {r["voxel"] for r in rows if "cues" in r["seconds"]}
+    mem = [(f"{v * 100:g} cm" + ("" if v in cued else " (no cues, MLP)"), COLORS[i % len(COLORS)],
             [(r["frames"], r["peak_total_mib"]) for r in sorted(
                 (r for r in rows if r["voxel"] == v), key=lambda r: r["frames"])])
            for i, v in enumerate(voxels)]
