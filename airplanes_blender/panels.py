@@ -39,7 +39,10 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
             box.prop(settings, "cues")
             if settings.cues == "learned":
                 box.prop(settings, "weights")
-            box.prop(settings, "planar_threshold")
+            row = box.row(align=True)
+            row.prop(settings, "planar_mask")
+            if settings.planar_mask == "custom":
+                row.prop(settings, "planar_threshold", text="")
         if settings.method == "airplanes":
             row = box.row(align=True)
             row.prop(settings, "online")

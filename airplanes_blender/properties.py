@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..core.config import PAPER_PLANAR_THRESHOLD
 from .worker import ReconstructParams
 
 _D = ReconstructParams()
@@ -34,6 +35,12 @@ DEPTH_ITEMS = [
     ("auto", "Auto", "The capture's depth images when it has them, else multi-view stereo"),
     ("sensor", "Sensor", "The capture's depth images (fails on a capture without depth)"),
     ("mvs", "Multi-view Stereo", "Depth from the posed colour images alone (ignores depth images)"),
+]
+
+PLANAR_MASK_ITEMS = [
+    ("auto", "Auto", "0.25 (the paper's) with oracle or learned cues; off with the training-free "
+                     "cues, whose planar probability also removed real planes in our tests"),
+    ("custom", "Custom", "Leave out what is less likely to be planar than Planar Threshold"),
 ]
 
 STATUS_ITEMS = [
@@ -68,10 +75,14 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
         description="Cue-network weights file (loaded safely, tensors only) for Learned cues")
     depth: bpy.props.EnumProperty(name="Depth", items=DEPTH_ITEMS, default=_D.depth,
                                   description="Where the depth that is fused comes from")
+    planar_mask: bpy.props.EnumProperty(
+        name="Planar Mask", items=PLANAR_MASK_ITEMS, default="auto",
+        description="AirPlanes methods: leave clutter (what is unlikely to be planar) out of the mesh")
     planar_threshold: bpy.props.FloatProperty(
-        name="Planar Threshold", default=_D.planar_threshold, min=0.0, max=1.0, subtype="FACTOR",
-        description=("AirPlanes methods: leave out of the mesh what is less likely than this to "
-                     "be planar (clutter); 0 keeps everything"))
+        name="Planar Threshold", default=PAPER_PLANAR_THRESHOLD, min=0.0, max=1.0,
+        subtype="FACTOR",
+        description=("Custom planar mask: leave out of the mesh what is less likely than this to "
+                     "be planar; 0 keeps everything"))
     voxel_size: bpy.props.FloatProperty(
         name="Voxel Size", default=_D.voxel_size, min=0.005, soft_max=0.2, max=1.0, step=1,
         precision=3, subtype="DISTANCE", unit="LENGTH",
@@ -118,7 +129,8 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
             max_keyframes=self.max_keyframes, min_translation=self.keyframe_translation,
             min_rotation_deg=self.keyframe_rotation, up=self.up_axis, scale=self.scale,
             online=self.online and self.method == "airplanes", online_every=self.online_every,
-            depth=self.depth, planar_threshold=self.planar_threshold)
+            depth=self.depth,
+            planar_threshold=self.planar_threshold if self.planar_mask == "custom" else None)
 
 
 def settings(context: bpy.types.Context | None = None) -> AirPlanesSettings:

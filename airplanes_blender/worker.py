@@ -81,7 +81,7 @@ class ReconstructParams:
     online: bool = False  # --online: live planes while it runs (AirPlanes method only)
     online_every: int = _D.online_every
     depth: str = _D.depth  # auto | sensor | mvs (multi-view stereo from the colour images)
-    planar_threshold: float = _D.planar_threshold  # AirPlanes methods; 0 keeps every voxel
+    planar_threshold: float | None = None  # AirPlanes methods; 0 keeps every voxel; None: auto
 
 
 def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.PathLike,
@@ -95,7 +95,9 @@ def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.P
             "--keyframe-rotation", f"{params.min_rotation_deg:g}",
             "--up", params.up, "--scale", f"{params.scale:g}", "--depth", params.depth]
     if params.method != "geometry":
-        argv += ["--cues", params.cues, "--planar-threshold", f"{params.planar_threshold:g}"]
+        argv += ["--cues", params.cues]
+        if params.planar_threshold is not None:
+            argv += ["--planar-threshold", f"{params.planar_threshold:g}"]
         if params.weights:
             argv += ["--weights", params.weights]
     if params.max_keyframes > 0:

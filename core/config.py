@@ -11,6 +11,7 @@ from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 # test-time optimisation (per-pixel embeddings averaged in the TSDF instead of the MLP).
 METHODS = ("airplanes", "geometry", "airplanes-fused")
 CUES = ("default", "oracle", "learned")
+PAPER_PLANAR_THRESHOLD = 0.25  # NOTES.md step 2
 UP_AXES = ("auto", "+x", "-x", "+y", "-y", "+z", "-z")
 # sensor: the capture's depth images; mvs: multi-view stereo from the colour images (core/mvs);
 # auto: sensor when every frame has depth, else mvs.
@@ -54,8 +55,8 @@ class ReconstructionConfig:
     depth: str = "auto"
     mvs_width: int = 256
     # AirPlanes methods: voxels whose fused planar probability is below this are left out of the
-    # mesh (NOTES.md step 2); 0 keeps everything.
-    planar_threshold: float = 0.25
+    # mesh (NOTES.md step 2); 0 keeps everything; None: planar_mask_threshold() decides.
+    planar_threshold: float | None = None
     # Online mode (core/online): planes every ``online_every`` keyframes by mean-shift
     # (NOTES.md step 6); ``follow`` waits for new frames until ``idle_timeout`` s pass without one.
     online: bool = False
@@ -68,6 +69,14 @@ class ReconstructionConfig:
     # (r_e; RANSAC keeps the paper's 0.2) lowered VOI on every scene.
     online_mlp_frames: int | None = 8  # None: the paper's schedule (all below 50, 10 + 40)
     meanshift_merge_distance: float = 0.5
+
+    def planar_mask_threshold(self) -> float:
+        """The planar threshold in use: the one given, else the paper's 0.25 for cues that carry a
+        learned or ground-truth planar probability, and 0 (keep everything) for the training-free
+        cues, whose probability left out real planes on the val split (README, Benchmark)."""
+        if self.planar_threshold is not None:
+            return self.planar_threshold
+        return PAPER_PLANAR_THRESHOLD if self.cues in ("oracle", "learned") else 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -160,8 +160,9 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
 
 def fusion_channels(frames: DepthFrames, cues, provider, config: ReconstructionConfig):
     """TSDF feature channels: for airplanes-fused the planar probability and the per-pixel
-    embedding, for airplanes the planar probability when ``planar_threshold`` > 0, else None."""
-    if config.method == "geometry" or (config.method == "airplanes" and config.planar_threshold <= 0):
+    embedding, for airplanes the planar probability when the planar mask is on, else None."""
+    threshold = config.planar_mask_threshold()
+    if config.method == "geometry" or (config.method == "airplanes" and threshold <= 0):
         return None
     from .airplanes_method import fused_embedding_channels
 
@@ -173,9 +174,10 @@ def fusion_channels(frames: DepthFrames, cues, provider, config: ReconstructionC
 def planar_keep_mask(volume, config: ReconstructionConfig):
     """Voxels whose fused planar probability (feature channel 0) reaches the threshold (NOTES.md
     step 2), for the AirPlanes methods; None keeps every voxel."""
-    if config.method == "geometry" or config.planar_threshold <= 0 or volume.n_features == 0:
+    threshold = config.planar_mask_threshold()
+    if config.method == "geometry" or threshold <= 0 or volume.n_features == 0:
         return None
-    return volume.feature_channel(0) >= config.planar_threshold
+    return volume.feature_channel(0) >= threshold
 
 
 def grouping_params(config: ReconstructionConfig):
@@ -262,7 +264,8 @@ def write_results(writer: ResultWriter, capture: Capture, keep: list[int],
     writer.write_json("report.json", {
         "complete": True, "version": __version__, "capture": str(capture.root),
         "capture_format": capture.format, "keyframes": [capture.frames[i].name for i in keep],
-        "config": config.to_dict(), "stage_seconds": dict(progress.stage_seconds),
+        "config": config.to_dict(), "planar_mask_threshold": config.planar_mask_threshold(),
+        "stage_seconds": dict(progress.stage_seconds),
         "substage_seconds": progress.extra,
         "total_seconds": sum(progress.stage_seconds.values()), "counts": summary,
         "device": device, "libraries": library_versions()})

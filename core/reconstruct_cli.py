@@ -73,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="multi-view stereo working width, pixels (height keeps the aspect ratio)")
     p.add_argument("--planar-threshold", type=float, default=d.planar_threshold,
                    help="AirPlanes methods: leave voxels with fused planar probability below "
-                        "this out of the mesh (0 keeps everything)")
+                        "this out of the mesh (0 keeps everything; default: 0.25 with oracle or "
+                        "learned cues, 0 with the training-free ones)")
     online = p.add_argument_group("online mode (core/online)")
     online.add_argument("--online", action="store_true",
                         help="incremental: keyframes in order, planes by mean-shift, a partial "

@@ -372,6 +372,14 @@ def planar_probability(depth, K, normals, nvalid, seg, params: TrainingFreeParam
     p_local[~cvalid & has & ~support] = p.no_normal_prob
     # a depth edge or a surface curved enough to fail the inverse-depth linearity test
     p_local[~cvalid & has & support] = p.jump_prob
+    # A pixel is planar when some window around it fits a plane: the best curvature score within
+    # the curvature reach, so the bands along creases and depth edges (where every window
+    # centred there straddles two surfaces) are not taken for clutter. Clutter stays low: no
+    # window near it fits, and its segment's normal spread (below) is large.
+    # Only measured curvature spreads; the no-evidence value of holes and borders does not.
+    reach = 2 * max(p.curvature_offsets) + 1
+    measured = np.where(cvalid, p_local, 0).astype(np.float32)
+    p_local = np.maximum(p_local, cv2.dilate(measured, np.ones((reach, reach), np.uint8)))
     normals, nvalid = coarse, cvalid
     n_seg = int(seg.max()) + 1
     p_seg = np.ones(seg.shape, np.float64)

@@ -59,6 +59,30 @@ def test_airplanes_method_finds_the_box_room_planes(repo_root, box_room_capture,
     assert {"emb_0", "emb_1", "emb_2"} <= set(attrs)
     report = json.loads((tmp_path / "report.json").read_text())
     assert {"cues", "embeddings", "grouping"} <= set(report["stage_seconds"])
+    assert report["planar_mask_threshold"] == 0.0  # auto with the training-free cues: off
+
+
+def test_planar_threshold_leaves_voxels_out(repo_root, box_room_capture, tmp_path):
+    counts = {}
+    for threshold in ("0", "0.9"):
+        out = tmp_path / threshold
+        proc, _ = run_worker(repo_root, box_room_capture, "--out", out, "--method", "airplanes",
+                             "--planar-threshold", threshold, "--mlp-iterations", "5")
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        report = json.loads((out / "report.json").read_text())
+        assert report["planar_mask_threshold"] == float(threshold)
+        counts[threshold] = report["counts"]["mesh_vertices"]
+    assert counts["0.9"] < 0.95 * counts["0"]
+
+
+@pytest.mark.parametrize("cues,given,used", [("default", None, 0.0), ("oracle", None, 0.25),
+                                             ("learned", None, 0.25), ("default", 0.4, 0.4),
+                                             ("oracle", 0.0, 0.0)])
+def test_planar_mask_threshold_auto(cues, given, used):
+    from core.config import ReconstructionConfig
+
+    config = ReconstructionConfig(cues=cues, planar_threshold=given)
+    assert config.planar_mask_threshold() == used
 
 
 def test_finds_the_box_room_planes(box_room_result):
