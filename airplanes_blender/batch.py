@@ -16,6 +16,7 @@ from pathlib import Path
 
 import bpy
 
+from . import plane_cleanup
 from .render import render_png
 
 
@@ -43,8 +44,11 @@ def save_blend_atomic(path: str | os.PathLike) -> Path:
 
 def run(capture: str | os.PathLike, blend: str | os.PathLike, png: str | os.PathLike | None = None,
         output_dir: str | os.PathLike | None = None, samples: int = 16,
-        resolution: tuple[int, int] = (960, 720)) -> BatchResult:
+        resolution: tuple[int, int] = (960, 720), clean: bool = False) -> BatchResult:
     """Reconstruct ``capture``, import its planes, optionally render ``png``, save ``blend``.
+
+    ``clean`` replaces every plane's triangles by its simplified polygons and closes the gaps
+    between neighbouring planes (the Simplify Planes and Close Gaps tools) before the render.
 
     Raises RuntimeError with the worker's or importer's message when a step fails.
     """
@@ -59,6 +63,9 @@ def run(capture: str | os.PathLike, blend: str | os.PathLike, png: str | os.Path
         raise RuntimeError("the reconstruction imported no planes")
     collection = new[0]
     objects = [o for o in collection.objects if o.type == "MESH"]
+    if clean:
+        plane_cleanup.simplify_planes(objects)
+        plane_cleanup.close_plane_gaps(objects)
     png_path = None
     if png is not None:
         png_path = render_png(scene, objects, png, samples=samples, resolution=resolution)

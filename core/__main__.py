@@ -23,7 +23,7 @@ COMMANDS = {
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
-        lines = [f"  {name:<12} {help_}" for name, (_, help_) in COMMANDS.items()]
+        lines = [f"  {name:<15} {help_}" for name, (_, help_) in COMMANDS.items()]
         print("usage: python -m core COMMAND [options]\n\ncommands:\n" + "\n".join(lines),
               file=sys.stderr)
         return 0 if argv and argv[0] in ("-h", "--help") else 2

@@ -40,6 +40,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--cues", default="default", choices=("default", "learned", "oracle"),
                    help="2-D plane cues of the AirPlanes method")
     p.add_argument("--worker-python", help="interpreter for the worker (needs torch etc.)")
+    p.add_argument("--clean", action="store_true",
+                   help="simplify every plane into clean polygons and close the gaps between "
+                        "neighbouring planes before saving (Simplify Planes + Close Gaps)")
     p.add_argument("--samples", type=int, default=16, help="Cycles samples for --png")
     p.add_argument("--resolution", type=int, nargs=2, default=(960, 720), metavar=("W", "H"))
     p.add_argument("--no-install", action="store_true",
@@ -95,7 +98,8 @@ def main(argv: list[str]) -> int:
     settings.method, settings.cues = args.method, args.cues
     try:
         done = batch.run(args.capture.resolve(), args.blend, png=args.png, output_dir=args.out,
-                         samples=args.samples, resolution=tuple(args.resolution))
+                         samples=args.samples, resolution=tuple(args.resolution),
+                         clean=args.clean)
     except RuntimeError as exc:
         # Operator reports arrive as "Error: AirPlanes: ..."; say it once.
         text = str(exc).strip().removeprefix("Error: ").removeprefix("AirPlanes: ")

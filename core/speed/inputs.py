@@ -3,17 +3,16 @@ handed to the peer process (arrays only, read back with ``allow_pickle=False``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..capture import Capture
 from ..config import ReconstructionConfig
-from ..errors import CaptureError
-from ..images import depth_intrinsics, load_color_for_depth, load_depth, working_size
+from ..images import load_color_for_depth
 from ..keyframes import select_keyframes
-from ..pipeline import DepthFrames
+from ..pipeline import DepthFrames, load_keyframe_depth
 from ..readers import read_capture
 
 
@@ -48,23 +47,13 @@ def load_frames(path: str | Path, n: int | None = None, keyframes: bool = False,
     else:
         keep = evenly_spaced(len(capture.frames), n)
     sub = capture.subset(keep)
-    depth = sensor_depth(sub, config.max_width)
+    # The pipeline's sensor-depth path; the benchmark measures sensor depth only.
+    depth = load_keyframe_depth(capture, keep, replace(config, depth="sensor"))
     rgb = None
     if colors:
         size = (depth.depths.shape[2], depth.depths.shape[1])
         rgb = [load_color_for_depth(f, size) for f in sub.frames]
     return Frames(sub, depth, rgb)
-
-
-def sensor_depth(capture: Capture, max_width: int) -> DepthFrames:
-    """Every frame's sensor depth at the working resolution (the pipeline's sensor-depth path;
-    the benchmark measures sensor depth only)."""
-    if not capture.has_depth:
-        raise CaptureError(f"{capture.root}: the speed benchmark needs a capture with depth")
-    size = working_size(capture.frames[0], max_width)
-    depths = np.stack([load_depth(capture, f, size) for f in capture.frames])
-    Ks = np.stack([depth_intrinsics(f, size) for f in capture.frames])
-    return DepthFrames(depths, Ks, capture.poses(), [f.name for f in capture.frames])
 
 
 def write_depth_npz(path: Path, frames: DepthFrames) -> Path:
