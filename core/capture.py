@@ -105,6 +105,23 @@ def validate_intrinsics(K: np.ndarray, size: tuple[int, int], where: str) -> np.
     return K
 
 
+def inverse_intrinsics(K: np.ndarray) -> np.ndarray:
+    """Inverse of pinhole matrices ``K`` (..., 3, 3) (upper triangular, skew allowed), in closed
+    form: LAPACK's general inverse costs milliseconds per 3x3 on a busy machine (its thread pool
+    wakes up), which showed in the TSDF's per-frame work."""
+    K = np.asarray(K, dtype=np.float64)
+    fx, fy, s = K[..., 0, 0], K[..., 1, 1], K[..., 0, 1]
+    cx, cy = K[..., 0, 2], K[..., 1, 2]
+    inv = np.zeros(K.shape)
+    inv[..., 0, 0] = 1.0 / fx
+    inv[..., 0, 1] = -s / (fx * fy)
+    inv[..., 0, 2] = (s * cy - cx * fy) / (fx * fy)
+    inv[..., 1, 1] = 1.0 / fy
+    inv[..., 1, 2] = -cy / fy
+    inv[..., 2, 2] = 1.0
+    return inv
+
+
 def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
     """Intrinsics of the same camera for an image resized from ``from_size`` to ``to_size`` (w, h)."""
     sx = to_size[0] / from_size[0]

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from .capture import inverse_intrinsics
 from .errors import EmptyResultError, MemoryBudgetError
 
 GiB = 2**30
@@ -138,7 +139,7 @@ def estimate_bounds(depths, Ks, poses, max_depth: float, pad: float = 0.0,
                           x[:, ::st, w - 1]], 1)
 
     # World ray per unit camera depth of each grid pixel: R K^-1 [u, v, 1].
-    G = torch.from_numpy(poses[:, :3, :3] @ np.linalg.inv(Ks)).float()  # (N, 3, 3)
+    G = torch.from_numpy(poses[:, :3, :3] @ inverse_intrinsics(Ks)).float()  # (N, 3, 3)
     t = torch.from_numpy(poses[:, :3, 3]).float().unsqueeze(2)  # (N, 3, 1)
     lo = torch.full((3,), math.inf)
     hi = torch.full((3,), -math.inf)
@@ -407,7 +408,7 @@ class TSDFVolume:
         ft = self._ftype
         # Axis-major (3, P) layout throughout: per-axis rows are contiguous and the per-axis
         # constants broadcast along them (much faster in torch than (P, 3) rows of three).
-        G = torch.as_tensor((R @ np.linalg.inv(K)) / v, dtype=torch.float32, device=dev)
+        G = torch.as_tensor((R @ inverse_intrinsics(K)) / v, dtype=torch.float32, device=dev)
         c = torch.as_tensor((t - self.origin) / v, dtype=torch.float32, device=dev).unsqueeze(1)
         ray = G @ homog  # (3, P) world ray per metre of camera z, in voxels
         center = torch.addcmul(c, ray, ds)

@@ -128,3 +128,12 @@ def test_scaled_capture_scales_positions_and_depth(box_room_capture):
     assert np.allclose(load_depth(half, half.frames[0]), 0.5 * load_depth(cap, cap.frames[0]))
     with pytest.raises(CaptureError, match="positive"):
         cap.scaled(-1.0)
+
+
+def test_inverse_intrinsics_matches_the_general_inverse():
+    from core.capture import inverse_intrinsics
+
+    K = np.array([[585.0, 0.4, 320.5], [0.0, 580.0, 241.0], [0.0, 0.0, 1.0]])
+    Ks = np.stack([K, np.diag([2.0, 2.0, 1.0]) @ K])
+    assert np.allclose(inverse_intrinsics(K), np.linalg.inv(K), rtol=0, atol=1e-12)
+    assert np.allclose(inverse_intrinsics(Ks) @ Ks, np.eye(3), rtol=0, atol=1e-12)
