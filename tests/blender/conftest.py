@@ -166,3 +166,15 @@ def room_result(tmp_path):
          "vertex_count": 4, "color": [0.3, 0.8, 0.2], "kind": ""},
     ]
     return _write_result(tmp_path / "result", planes, vertices, faces, plane_id)
+
+
+@pytest.fixture(scope="session")
+def box_room_capture(worker_python, tmp_path_factory) -> Path:
+    """The box room of tests/box_room.py, written by the worker's interpreter (it needs OpenCV,
+    which the bpy 4.2 environment lacks)."""
+    folder = tmp_path_factory.mktemp("box_room")
+    subprocess.run([worker_python, "-c",
+                    "import sys, pathlib; from tests.box_room import write_box_room_capture; "
+                    "write_box_room_capture(pathlib.Path(sys.argv[1]))", str(folder)],
+                   cwd=REPO, check=True, capture_output=True)
+    return folder

@@ -21,16 +21,11 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="session")
-def capture(worker_python, tmp_path_factory) -> Path:
+def capture(request) -> Path:
     given = os.environ.get("AIRPLANES_TEST_CAPTURE")
     if given:
         return Path(given)
-    folder = tmp_path_factory.mktemp("box_room")
-    subprocess.run([worker_python, "-c",
-                    "import sys, pathlib; from tests.box_room import write_box_room_capture; "
-                    "write_box_room_capture(pathlib.Path(sys.argv[1]))", str(folder)],
-                   cwd=REPO, check=True, capture_output=True)
-    return folder
+    return request.getfixturevalue("box_room_capture")
 
 
 def _skip_if_worker_incomplete(message: str) -> None:
