@@ -19,8 +19,8 @@ import bpy
 
 from .compat import set_base_color
 from .result_data import PLANES_JSON, ResultError, read_result
-from .result_import import (_add_embedding_colors, _capture_frame, _fill_mesh, _new_plane_object,
-                            _rgba, _set_plane_properties, plane_name)
+from .result_import import (add_embedding_colors, capture_frame, fill_mesh, new_plane_object,
+                            plane_rgba, set_plane_properties, plane_name)
 
 TRACK_ID = "track_id"
 
@@ -91,12 +91,12 @@ class LivePlanes:
         self._own.append((bpy.data.collections, self.collection))
         scene.collection.children.link(self.collection)
         created: list = []
-        self._frame = _capture_frame(data, self.collection, created)
+        self._frame = capture_frame(data, self.collection, created)
         self._own.extend(created)  # empty when the imported cameras' frame is reused
 
     def _add(self, track: int, plane) -> None:
         created: list = []
-        obj = _new_plane_object(plane, created)
+        obj = new_plane_object(plane, created)
         self.collection.objects.link(obj)
         obj.parent = self._frame
         self.objects[track] = obj
@@ -105,17 +105,17 @@ class LivePlanes:
     def _replace(obj: bpy.types.Object, plane) -> None:
         old = obj.data
         mesh = bpy.data.meshes.new(plane_name(plane))
-        _fill_mesh(mesh, plane.vertices, plane.faces)
+        fill_mesh(mesh, plane.vertices, plane.faces)
         if plane.embedding_rgb is not None:
-            _add_embedding_colors(mesh, plane.embedding_rgb)
+            add_embedding_colors(mesh, plane.embedding_rgb)
         for material in old.materials:
-            set_base_color(material, _rgba(plane))
+            set_base_color(material, plane_rgba(plane))
             mesh.materials.append(material)
         obj.data = mesh
         _remove(bpy.data.meshes, old)
         obj.location = plane.centroid
-        obj.color = _rgba(plane)
-        _set_plane_properties(obj, plane)
+        obj.color = plane_rgba(plane)
+        set_plane_properties(obj, plane)
 
     @staticmethod
     def _remove_object(obj: bpy.types.Object) -> None:

@@ -42,7 +42,7 @@ def _fallback_color(plane_id: int) -> tuple[float, float, float]:
     return colorsys.hsv_to_rgb(hue, 0.65, 0.9)
 
 
-def _fill_mesh(mesh: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> None:
+def fill_mesh(mesh: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> None:
     """Set the geometry with foreach_set: whole arrays at once, no loop over vertices."""
     mesh.vertices.add(len(vertices))
     mesh.vertices.foreach_set("co", np.ascontiguousarray(vertices, np.float32).ravel())
@@ -57,7 +57,7 @@ def _fill_mesh(mesh: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) ->
 EMBEDDING_ATTRIBUTE = "AirPlanes embedding"
 
 
-def _add_embedding_colors(mesh: bpy.types.Mesh, rgb: np.ndarray) -> None:
+def add_embedding_colors(mesh: bpy.types.Mesh, rgb: np.ndarray) -> None:
     """The per-vertex plane embedding as a colour attribute (Solid view > Attribute shows it)."""
     attr = mesh.color_attributes.new(EMBEDDING_ATTRIBUTE, "FLOAT_COLOR", "POINT")
     rgba = np.concatenate([rgb, np.ones((len(rgb), 1), np.float32)], axis=1)
@@ -67,15 +67,15 @@ def _add_embedding_colors(mesh: bpy.types.Mesh, rgb: np.ndarray) -> None:
 def _plane_material(plane: PlaneRecord, created: list) -> bpy.types.Material:
     material = bpy.data.materials.new(plane_name(plane))
     created.append((bpy.data.materials, material))
-    set_base_color(material, _rgba(plane))
+    set_base_color(material, plane_rgba(plane))
     return material
 
 
-def _rgba(plane: PlaneRecord) -> tuple[float, float, float, float]:
+def plane_rgba(plane: PlaneRecord) -> tuple[float, float, float, float]:
     return (*(plane.color or _fallback_color(plane.id)), 1.0)
 
 
-def _set_plane_properties(block: bpy.types.ID, plane: PlaneRecord) -> None:
+def set_plane_properties(block: bpy.types.ID, plane: PlaneRecord) -> None:
     """The plane's record as custom properties of ``block`` (its object, or with one mesh its
     material). normal and offset are in the capture frame (planes.json's, the frame empty's
     space): n . x + offset = 0."""
@@ -87,20 +87,20 @@ def _set_plane_properties(block: bpy.types.ID, plane: PlaneRecord) -> None:
     block["kind"] = plane.kind
 
 
-def _new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
+def new_plane_object(plane: PlaneRecord, created: list) -> bpy.types.Object:
     name = plane_name(plane)
     mesh = bpy.data.meshes.new(name)
     created.append((bpy.data.meshes, mesh))
-    _fill_mesh(mesh, plane.vertices, plane.faces)
+    fill_mesh(mesh, plane.vertices, plane.faces)
     if plane.embedding_rgb is not None:
-        _add_embedding_colors(mesh, plane.embedding_rgb)
+        add_embedding_colors(mesh, plane.embedding_rgb)
     mesh.materials.append(_plane_material(plane, created))
 
     obj = bpy.data.objects.new(name, mesh)
     created.append((bpy.data.objects, obj))
     obj.location = plane.centroid
-    obj.color = _rgba(plane)  # the colour in Solid view's "Object" colour mode too
-    _set_plane_properties(obj, plane)
+    obj.color = plane_rgba(plane)  # the colour in Solid view's "Object" colour mode too
+    set_plane_properties(obj, plane)
     return obj
 
 
@@ -119,16 +119,16 @@ def _new_single_mesh_object(data: ResultData, created: list) -> bpy.types.Object
     name = f"{data.capture_name} planes"
     mesh = bpy.data.meshes.new(name)
     created.append((bpy.data.meshes, mesh))
-    _fill_mesh(mesh, vertices, faces)
+    fill_mesh(mesh, vertices, faces)
     for plane in planes:
         material = _plane_material(plane, created)
-        _set_plane_properties(material, plane)
+        set_plane_properties(material, plane)
         mesh.materials.append(material)
     mesh.polygons.foreach_set("material_index", slot)
     ids = np.array([p.id for p in planes], np.int32)[slot]
     mesh.attributes.new(PLANE_ID_ATTRIBUTE, "INT", "FACE").data.foreach_set("value", ids)
     if all(p.embedding_rgb is not None for p in planes):
-        _add_embedding_colors(mesh, np.concatenate([p.embedding_rgb for p in planes]))
+        add_embedding_colors(mesh, np.concatenate([p.embedding_rgb for p in planes]))
     mesh.update()
     obj = bpy.data.objects.new(name, mesh)
     created.append((bpy.data.objects, obj))
@@ -151,7 +151,7 @@ def _imported_capture_frame(capture: str) -> bpy.types.Object | None:
     return None
 
 
-def _capture_frame(data: ResultData, collection: bpy.types.Collection, created: list
+def capture_frame(data: ResultData, collection: bpy.types.Collection, created: list
                    ) -> bpy.types.Object | None:
     """An empty holding the capture's Z-up alignment; the planes are its children.
 
@@ -182,9 +182,9 @@ def build_planes(data: ResultData, scene: bpy.types.Scene, one_mesh: bool = Fals
         collection["airplanes_result"] = str(data.directory)
         collection["airplanes_method"] = data.method
         scene.collection.children.link(collection)
-        frame = _capture_frame(data, collection, created)
+        frame = capture_frame(data, collection, created)
         objects = ([_new_single_mesh_object(data, created)] if one_mesh
-                   else [_new_plane_object(p, created) for p in data.planes])  # not per vertex
+                   else [new_plane_object(p, created) for p in data.planes])  # not per vertex
         for obj in objects:
             collection.objects.link(obj)
             obj.parent = frame
