@@ -79,6 +79,12 @@ class TrainingFreeParams:
     blur_sigma: float = 1.0         # Gaussian blur (pixels) before the border colour samples
     min_area: float = 0.01          # phase two: regions under this fraction of the image
     max_rounds: int = 60
+    # Phase three: regions that do not touch (a plane cut in two by an occluder in front of it)
+    # merge when the union fits one plane and their mean colours agree within this Lab Delta-E
+    # (plus color_texture times the smaller std). Both must have at least far_min_area of the
+    # image. far_color_tol <= 0 turns the phase off.
+    far_color_tol: float = 8.0
+    far_min_area: float = 0.002
     # Planar probability (from coarser normals than the ones the segmentation and the MLP use).
     planarity_window: int = 11
     planarity_step: int = 4
@@ -242,6 +248,56 @@ def _merge_targets(idx: np.ndarray, cost: np.ndarray, ea: np.ndarray, eb: np.nda
     return target
 
 
+def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: TrainingFreeParams):
+    """Per region pair: whether the union still fits one plane (module doc, step 4), and the larger
+    of the two sides' RMS distances to the union's plane over the tolerance (a cost)."""
+    n_a, n_b = regions.n[ea], regions.n[eb]
+    normal_u, d_u, mean_u = _plane_fit(n_a + n_b, regions.s1[ea] + regions.s1[eb],
+                                       regions.s2[ea] + regions.s2[eb])
+    rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, regions.s1[ea], regions.s2[ea]) / np.maximum(n_a, 1))
+    rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, regions.s1[eb], regions.s2[eb]) / np.maximum(n_b, 1))
+    z = mean_u[:, 2]
+    tol = p.plane_tol + p.plane_tol_rel * z * z
+    fits = (rms_a < tol) & (rms_b < tol)
+    normal_r, _, _ = _plane_fit(regions.n, regions.s1, regions.s2)
+    dot = np.abs((normal_r[ea] * normal_r[eb]).sum(1))
+    big = (n_a >= p.min_fit_pixels) & (n_b >= p.min_fit_pixels)
+    fits &= ~big | (dot > np.cos(np.deg2rad(p.normal_angle_deg)))
+    return fits, np.maximum(rms_a, rms_b) / tol
+
+
+def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: int, total: float,
+                             p: TrainingFreeParams) -> tuple[np.ndarray, int]:
+    """Phase three: merge regions of one plane that an occluder cut apart (they share no border,
+    so phases one and two never test them): every pair of regions of at least ``far_min_area`` of
+    the image whose union fits one plane and whose mean colours agree, in matching rounds as
+    above. Ground-truth planes split in a view this way kept about half as much of their pixels in
+    one segment as planes seen whole (val split)."""
+    for _ in range(p.max_rounds):
+        big = np.flatnonzero(regions.n >= p.far_min_area * total)
+        if len(big) < 2:
+            break
+        ia, ib = np.triu_indices(len(big), 1)
+        ea, eb = big[ia], big[ib]
+        fits, geo_cost = _union_fits(regions, ea, eb, p)
+        nn = np.maximum(regions.n, 1)[:, None]
+        mean = regions.c1 / nn
+        cdiff = np.linalg.norm(mean[ea] - mean[eb], axis=1)
+        std = regions.color_std()
+        ctol = p.far_color_tol + p.color_texture * np.minimum(std[ea], std[eb])
+        cand = fits & (cdiff < ctol)
+        if not cand.any():
+            break
+        target = _merge_targets(np.nonzero(cand)[0], cdiff / ctol + geo_cost, ea, eb, regions.n)
+        if np.all(target == np.arange(count)):
+            break
+        uniq, new_id = np.unique(target, return_inverse=True)
+        count = len(uniq)
+        regions.merge(new_id, count)
+        mapping = new_id[mapping]
+    return mapping, count
+
+
 def superpixels(color: np.ndarray, depth: np.ndarray, normals: np.ndarray,
                 params: TrainingFreeParams) -> np.ndarray:
     """SLIC labels (H, W) int32 over pixels with depth (0..S-1; -1 without depth)."""
@@ -292,29 +348,17 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     keys, dsum, cnt, jcnt = _boundary_pairs(labels, lab_blur, depth, p.band, p.jump_rel)
     ea, eb = (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64)
     total = float((labels >= 0).sum())
-    cos_n = np.cos(np.deg2rad(p.normal_angle_deg))
     mapping = np.arange(count)  # original superpixel -> current region
     for _ in range(p.max_rounds):
         if len(ea) == 0:
             break
         n_a, n_b = regions.n[ea], regions.n[eb]
-        un = n_a + n_b
-        us1 = regions.s1[ea] + regions.s1[eb]
-        us2 = regions.s2[ea] + regions.s2[eb]
-        normal_u, d_u, mean_u = _plane_fit(un, us1, us2)
-        rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, regions.s1[ea], regions.s2[ea]) / np.maximum(n_a, 1))
-        rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, regions.s1[eb], regions.s2[eb]) / np.maximum(n_b, 1))
-        z = mean_u[:, 2]
-        tol = p.plane_tol + p.plane_tol_rel * z * z
-        geom = (rms_a < tol) & (rms_b < tol) & (jcnt <= p.max_jump_fraction * cnt)
-        normal_r, _, _ = _plane_fit(regions.n, regions.s1, regions.s2)
-        dot = np.abs((normal_r[ea] * normal_r[eb]).sum(1))
-        big = (n_a >= p.min_fit_pixels) & (n_b >= p.min_fit_pixels)
-        geom &= ~big | (dot > cos_n)
+        fits, geo_cost = _union_fits(regions, ea, eb, p)
+        geom = fits & (jcnt <= p.max_jump_fraction * cnt)
         std = regions.color_std()
         cdiff = np.linalg.norm(dsum, axis=1) / np.maximum(cnt, 1)
         ctol = p.color_tol + p.color_texture * np.minimum(std[ea], std[eb])
-        cost = cdiff / ctol + np.maximum(rms_a, rms_b) / tol
+        cost = cdiff / ctol + geo_cost
         cand = geom & (cdiff < ctol)
         if not cand.any():  # phase two: small regions join their cheapest coplanar neighbour
             cand = geom & (np.minimum(n_a, n_b) < p.min_area * total)
@@ -328,6 +372,8 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
         regions.merge(new_id, count)
         mapping = new_id[mapping]
         ea, eb, dsum, cnt, jcnt = _aggregate_edges(new_id[ea], new_id[eb], dsum, cnt, jcnt)
+    if p.far_color_tol > 0:
+        mapping, count = _merge_disjoint_coplanar(regions, mapping, count, total, p)
     # relabel by decreasing size
     order = np.argsort(-regions.n, kind="stable")
     rank = np.empty(count, np.int64)

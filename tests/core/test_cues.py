@@ -125,6 +125,38 @@ def test_training_free_keeps_a_shaded_wall_one_segment(noisy):
     assert cues.valid.mean() > 0.9
 
 
+def _occluded_wall(right_color) -> tuple[np.ndarray, np.ndarray]:
+    """A wall with a box in front of its middle third (0.6 m closer): two wall parts that share no
+    border in the image, the right one coloured ``right_color``."""
+    depth = plane_depth(WALL_N, WALL_D)
+    color = wall_image(poster=False, shading=False)
+    depth[:, 96:160] = plane_depth((0, 0, -1.0), 1.2)[:, 96:160]
+    color[:, 96:160] = [0.3, 0.25, 0.2]
+    color[:, 160:] = right_color
+    return color, depth
+
+
+def test_training_free_joins_a_wall_cut_in_two_by_an_occluder():
+    color, depth = _occluded_wall(right_color=[0.8, 0.78, 0.7])
+    seg = TrainingFreeCues()(color, depth, K).segments
+    left, right = seg[:, :90], seg[:, 166:]
+    lv, lc = np.unique(left, return_counts=True)
+    rv, rc = np.unique(right, return_counts=True)
+    assert lv[lc.argmax()] == rv[rc.argmax()]  # one plane, one segment, across the occluder
+    # (superpixels straddling the box's depth edges fit no plane and stay apart)
+    assert lc.max() / left.size > 0.9 and rc.max() / right.size > 0.9
+    bv, bc = np.unique(seg[:, 110:146], return_counts=True)
+    assert bv[bc.argmax()] != lv[lc.argmax()]  # the box is another segment
+
+
+def test_training_free_keeps_coplanar_parts_of_other_colours_apart():
+    color, depth = _occluded_wall(right_color=[0.2, 0.3, 0.7])  # e.g. a door beyond the box
+    seg = TrainingFreeCues()(color, depth, K).segments
+    lv, lc = np.unique(seg[:, :90], return_counts=True)
+    rv, rc = np.unique(seg[:, 166:], return_counts=True)
+    assert lv[lc.argmax()] != rv[rc.argmax()]
+
+
 def test_training_free_splits_perpendicular_walls_of_one_colour():
     # a corner: left half one wall, right half another, same colour everywhere
     d1 = plane_depth((1.0, 0, -0.6), 1.2)
