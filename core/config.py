@@ -41,8 +41,11 @@ class ReconstructionConfig:
     # Per-scene MLP, offline schedule (core/embedding_mlp.py): iterations x keyframes per step.
     mlp_iterations: int = 100
     mlp_frames: int = 16
-    # Embedding grouping (NOTES.md: r_e 0.5, merge below 0.2).
-    embedding_radius: float = 0.5
+    # Embedding grouping (NOTES.md: r_e 0.5, no normal test, merge below 0.2). Tuned on val (12
+    # scenes, README): r_e 0.7 and |n_s . n| > 0.6 in the inlier test. The MLP blurs embeddings
+    # across creases, so without a normal test a plane takes the band of its neighbour within r_d.
+    embedding_radius: float = 0.7
+    embedding_normal_threshold: float = 0.6
     merge_embedding_distance: float = 0.2
     # Harmonic encoding frequencies: the paper uses 24; 12 was better on the val split (README).
     mlp_frequencies: int = 12

@@ -5,7 +5,8 @@ One module serves both methods; they differ only in the RANSAC inlier test and t
 - ``method="geometry"`` (the SR + RANSAC baseline): inlier if ``|n_s . p + d_s| < r_d`` and
   ``|n_s . n| > 0.8``; planes merge if ``n_i . n_j > 0.8`` and ``|d_i - d_j| < 0.3 m``.
 - ``method="embedding"`` (AirPlanes): inlier if ``|n_s . p + d_s| < r_d`` and ``||e - e_s|| < r_e``
-  (no normal test); planes merge if ``||e_i - e_j|| < 0.2`` and ``n_i . n_j > 0.6``.
+  (the paper has no normal test; ``embedding_normal_threshold`` > 0 adds ``|n_s . n| >`` it); planes
+  merge if ``||e_i - e_j|| < 0.2`` and ``n_i . n_j > 0.6``.
 
 A hypothesis is one random remaining vertex ``s`` with its normal: the plane through ``p_s`` with
 normal ``n_s`` (``d_s = -n_s . p_s``). :func:`group_planes` runs, in the paper's order:
@@ -70,7 +71,9 @@ class GroupingParams:
     min_inliers: int = 100            # stop when the best plane has fewer inliers
     distance_threshold: float = 0.10  # r_d (m): |n_s . p + d_s| < r_d
     normal_threshold: float = 0.8     # geometry test: |n_s . n| > 0.8
-    embedding_threshold: float = 0.5  # r_e: ||e - e_s|| < r_e (embedding test, no normal test)
+    embedding_threshold: float = 0.5  # r_e: ||e - e_s|| < r_e (embedding test)
+    # embedding test: also |n_s . n| > this; 0 (the paper's test) checks no normal
+    embedding_normal_threshold: float = 0.0
     # Merge rules (signed normal dot products, see module notes).
     merge_normal_dot_geometry: float = 0.8
     merge_offset_geometry: float = 0.3        # m
@@ -194,32 +197,42 @@ def _plane_distance(seeds: VertexSet, verts: VertexSet) -> torch.Tensor:
     return torch.addmm(d, n, verts.points_t)
 
 
+def _normal_margin(seeds: VertexSet, verts: VertexSet, t: float) -> torch.Tensor:
+    """(H,V) float ``(n_s . n)^2 - t^2``, > 0 exactly where ``|n_s . n| > t``."""
+    b = seeds.normals @ verts.normals_t
+    return b.mul_(b).sub_(t * t)
+
+
+def _distance_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+    """(H,V) float ``r_d^2 - dist^2``, > 0 exactly where ``|n_s . p + d_s| < r_d``."""
+    a = _plane_distance(seeds, verts)
+    return a.mul_(a).neg_().add_(params.distance_threshold ** 2)
+
+
 def _geometry_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
     """(H,V) float, > 0 exactly for inliers: ``min(r_d^2 - dist^2, (n_s . n)^2 - t_n^2)``.
 
     Squares instead of ``abs`` and one float ``minimum`` instead of two boolean comparisons and an
     ``and``: in-place float ops that vectorise well (about twice as fast on CPU)."""
-    a = _plane_distance(seeds, verts)
-    a.mul_(a).neg_().add_(params.distance_threshold ** 2)
-    t = params.normal_threshold
-    if t <= 0:  # |n_s . n| > t always holds
+    a = _distance_margin(seeds, verts, params)
+    if params.normal_threshold <= 0:  # |n_s . n| > t always holds
         return a
-    b = seeds.normals @ verts.normals_t
-    b.mul_(b).sub_(t * t)
-    return torch.minimum(a, b, out=a)
+    return torch.minimum(a, _normal_margin(seeds, verts, params.normal_threshold), out=a)
 
 
 def _embedding_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
-    """(H,V) float, > 0 exactly for inliers: ``min(r_e^2 - ||e - e_s||^2, r_d^2 - dist^2)``."""
+    """(H,V) float, > 0 exactly for inliers: ``min(r_e^2 - ||e - e_s||^2, r_d^2 - dist^2)``, and
+    ``(n_s . n)^2 - t^2`` as a third term when ``embedding_normal_threshold`` t > 0."""
     if seeds.dim == 0 or verts.dim == 0:
         raise ValueError("the embedding inlier test needs per-vertex embeddings")
     # r_e^2 - ||e - e_s||^2 = 2 e_s . e - |e_s|^2 - |e|^2 + r_e^2
     e = torch.addmm(seeds.embeddings_sq[:, None], seeds.embeddings, verts.embeddings_t,
                     alpha=-2.0)
     e.add_(verts.embeddings_sq[None, :]).neg_().add_(params.embedding_threshold ** 2)
-    a = _plane_distance(seeds, verts)
-    a.mul_(a).neg_().add_(params.distance_threshold ** 2)
-    return torch.minimum(a, e, out=a)
+    a = torch.minimum(_distance_margin(seeds, verts, params), e, out=e)
+    if params.embedding_normal_threshold <= 0:
+        return a
+    return torch.minimum(a, _normal_margin(seeds, verts, params.embedding_normal_threshold), out=a)
 
 
 def _geometry_block(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
@@ -242,8 +255,9 @@ def geometry_inliers(seeds: VertexSet, verts: VertexSet, params: GroupingParams,
 
 def embedding_inliers(seeds: VertexSet, verts: VertexSet, params: GroupingParams,
                       chunk_elems: int | None = None) -> torch.Tensor:
-    """Embedding test, (H,V) bool: ``|n_s . p + d_s| < r_d`` and ``||e - e_s|| < r_e`` (no normal
-    test). Chunked like :func:`geometry_inliers`."""
+    """Embedding test, (H,V) bool: ``|n_s . p + d_s| < r_d`` and ``||e - e_s|| < r_e`` (and
+    ``|n_s . n| > embedding_normal_threshold`` when that is > 0; the paper has no normal test).
+    Chunked like :func:`geometry_inliers`."""
     return _chunked(_embedding_block, seeds, verts, params, chunk_elems)
 
 

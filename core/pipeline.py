@@ -184,6 +184,7 @@ def grouping_params(config: ReconstructionConfig):
     from .grouping import GroupingParams
 
     return GroupingParams(seed=config.seed, embedding_threshold=config.embedding_radius,
+                          embedding_normal_threshold=config.embedding_normal_threshold,
                           merge_embedding_distance=config.merge_embedding_distance)
 
 

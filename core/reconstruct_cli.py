@@ -60,6 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-scene embedding MLP: harmonic encoding frequencies")
     p.add_argument("--embedding-radius", type=float, default=d.embedding_radius,
                    help="RANSAC inlier radius in embedding space (AirPlanes methods)")
+    p.add_argument("--embedding-normal-threshold", type=float,
+                   default=d.embedding_normal_threshold,
+                   help="AirPlanes RANSAC: inliers also need |n_seed . n| above this "
+                        "(0: the paper's test, no normal check)")
     p.add_argument("--merge-embedding-distance", type=float, default=d.merge_embedding_distance,
                    help="planes whose median embeddings are closer than this are merged")
     p.add_argument("--scale", type=float, default=d.scale,
@@ -103,6 +107,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructionConfig:
         memory_budget_gib=args.memory_budget_gib, seed=args.seed, up=args.up, scale=args.scale,
         mlp_iterations=args.mlp_iterations, mlp_frames=args.mlp_frames,
         mlp_frequencies=args.mlp_frequencies, embedding_radius=args.embedding_radius,
+        embedding_normal_threshold=args.embedding_normal_threshold,
         merge_embedding_distance=args.merge_embedding_distance, device=args.device,
         depth=args.depth, mvs_width=args.mvs_width, planar_threshold=args.planar_threshold,
         online=args.online, online_every=args.online_every, follow=args.follow,

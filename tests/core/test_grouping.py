@@ -286,6 +286,11 @@ def test_inlier_tests_match_definition():
     np.testing.assert_array_equal(geometry_inliers(seeds, verts, params).numpy(), geo)
     np.testing.assert_array_equal(embedding_inliers(seeds, verts, params).numpy(), emb)
     assert geo[np.arange(len(s)), s].all()  # a seed is its own inlier
+    # the product's embedding test adds a normal check; 0 (the paper's) checks none
+    with_normal = GroupingParams(embedding_normal_threshold=0.6)
+    emb_n = emb & (np.abs(n[s] @ n.T) > 0.6)
+    assert (emb_n != emb).any()
+    np.testing.assert_array_equal(embedding_inliers(seeds, verts, with_normal).numpy(), emb_n)
 
 
 def test_custom_inlier_test_is_a_parameter():
