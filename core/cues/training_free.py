@@ -29,6 +29,12 @@ instance segmentation built from the colour image together with the depth:
    neighbour whatever the colour (the paper's training data drops planes under 1% of the image;
    it also keeps the drawings on a poster inside the poster). Smooth shading passes the colour
    test because the difference is measured *across* the border, not between region means.
+   The colour phase also needs the two regions' *texture* (mean Lab gradient magnitude, away
+   from superpixel borders) to be alike: a busy poster on a plain wall whose colour it shares at
+   the border stays apart (phase two ignores texture as it ignores colour: gating it too left
+   rugs and shelves in fragments on val). A third phase joins regions that share no border but fit one plane and
+   have alike mean colours and textures: a wall or floor cut in two by a chair or table in front
+   of it is one plane, and the MLP must not be taught to push its two parts apart.
 5. **Embedding**: segments sorted by size get :func:`core.cues.base.lattice_codes` (integer
    lattice, pairwise distance >= 1 > t_e = 0.9); pixels without depth get zeros and are invalid.
 6. **Planar probability**: ``p_local * p_segment`` where ``p_local = exp(-(a / curvature_deg)^2 / 2)``
@@ -85,6 +91,14 @@ class TrainingFreeParams:
     # image. far_color_tol <= 0 turns the phase off.
     far_color_tol: float = 8.0
     far_min_area: float = 0.002
+    # Texture (mean Lab gradient magnitude away from superpixel borders): regions merge only when
+    # the busier one is at most texture_ratio times the plainer one plus texture_abs (Lab units per
+    # pixel). Keeps posters and pictures whose background matches the wall's colour off the wall.
+    # texture_ratio <= 0 turns the test off.
+    texture_ratio: float = 2.5
+    texture_abs: float = 1.5
+    texture_border: int = 2         # pixels this close to a superpixel border carry no texture
+    min_texture_pixels: int = 20
     # Planar probability (from coarser normals than the ones the segmentation and the MLP use).
     planarity_window: int = 11
     planarity_step: int = 4
@@ -118,7 +132,8 @@ def _sq_dist_sum(normal, d, n, s1, s2):
 class _Regions:
     """Additive statistics of the current regions (moments of points and colour)."""
 
-    def __init__(self, labels: np.ndarray, pts: np.ndarray, lab: np.ndarray, count: int):
+    def __init__(self, labels: np.ndarray, pts: np.ndarray, lab: np.ndarray, count: int,
+                 texture: np.ndarray | None = None):
         lbl = labels.ravel()
         m = lbl >= 0
         lbl = lbl[m]
@@ -130,13 +145,29 @@ class _Regions:
         self.s2 = np.stack([np.stack([bc(p[:, i] * p[:, j]) for j in range(3)], 1) for i in range(3)], 1)
         self.c1 = np.stack([bc(c[:, i]) for i in range(3)], 1)
         self.c2 = np.stack([bc(c[:, i] ** 2) for i in range(3)], 1)
+        # texture: sum and count of the pixels that carry one (NaN = none, near superpixel borders)
+        t = np.full(m.sum(), np.nan) if texture is None else texture.ravel()[m].astype(np.float64)
+        has = np.isfinite(t)
+        self.t1 = bc(np.where(has, t, 0))
+        self.tn = bc(has.astype(np.float64))
 
     def merge(self, new_id: np.ndarray, count: int) -> None:
         def red(a):
             out = np.zeros((count,) + a.shape[1:])
             np.add.at(out, new_id, a)
             return out
-        self.n, self.s1, self.s2, self.c1, self.c2 = (red(a) for a in (self.n, self.s1, self.s2, self.c1, self.c2))
+        self.n, self.s1, self.s2, self.c1, self.c2, self.t1, self.tn = (
+            red(a) for a in (self.n, self.s1, self.s2, self.c1, self.c2, self.t1, self.tn))
+
+    def texture_compatible(self, ea: np.ndarray, eb: np.ndarray, p: "TrainingFreeParams") -> np.ndarray:
+        """Per region pair: whether neither side is much more textured than the other (a busy
+        poster next to a plain wall is not; regions without texture samples always are)."""
+        if p.texture_ratio <= 0:
+            return np.ones(len(ea), bool)
+        t = self.t1 / np.maximum(self.tn, 1)
+        lo, hi = np.minimum(t[ea], t[eb]), np.maximum(t[ea], t[eb])
+        unknown = (self.tn[ea] < p.min_texture_pixels) | (self.tn[eb] < p.min_texture_pixels)
+        return unknown | (hi <= p.texture_ratio * lo + p.texture_abs)
 
     def color_std(self) -> np.ndarray:
         nn = np.maximum(self.n, 1)[:, None]
@@ -248,6 +279,25 @@ def _merge_targets(idx: np.ndarray, cost: np.ndarray, ea: np.ndarray, eb: np.nda
     return target
 
 
+def _texture(lab_blur: np.ndarray, labels: np.ndarray, p: TrainingFreeParams) -> np.ndarray | None:
+    """(H, W) Lab gradient magnitude, NaN within ``texture_border`` pixels of a superpixel border
+    (there the gradient is the border's colour edge, not the surface's texture)."""
+    if p.texture_ratio <= 0:
+        return None
+    gx = cv2.Sobel(lab_blur, cv2.CV_32F, 1, 0, ksize=3) / 8
+    gy = cv2.Sobel(lab_blur, cv2.CV_32F, 0, 1, ksize=3) / 8
+    mag = np.sqrt((gx * gx + gy * gy).sum(-1))
+    border = np.zeros(labels.shape, bool)
+    border[:, 1:] |= labels[:, 1:] != labels[:, :-1]
+    border[:, :-1] |= labels[:, 1:] != labels[:, :-1]
+    border[1:] |= labels[1:] != labels[:-1]
+    border[:-1] |= labels[1:] != labels[:-1]
+    if p.texture_border > 1:
+        k = np.ones((2 * p.texture_border - 1,) * 2, np.uint8)
+        border = cv2.dilate(border.astype(np.uint8), k).astype(bool)
+    return np.where(border, np.nan, mag).astype(np.float32)
+
+
 def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: TrainingFreeParams):
     """Per region pair: whether the union still fits one plane (module doc, step 4), and the larger
     of the two sides' RMS distances to the union's plane over the tolerance (a cost)."""
@@ -285,7 +335,7 @@ def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: in
         cdiff = np.linalg.norm(mean[ea] - mean[eb], axis=1)
         std = regions.color_std()
         ctol = p.far_color_tol + p.color_texture * np.minimum(std[ea], std[eb])
-        cand = fits & (cdiff < ctol)
+        cand = fits & (cdiff < ctol) & regions.texture_compatible(ea, eb, p)
         if not cand.any():
             break
         target = _merge_targets(np.nonzero(cand)[0], cdiff / ctol + geo_cost, ea, eb, regions.n)
@@ -344,7 +394,7 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     lab = _lab(color)
     lab_w = lab * np.array([p.lightness_weight, 1.0, 1.0], np.float32)
     lab_blur = cv2.GaussianBlur(lab_w, (0, 0), p.blur_sigma) if p.blur_sigma > 0 else lab_w
-    regions = _Regions(labels, pts, lab_w, count)
+    regions = _Regions(labels, pts, lab_w, count, _texture(lab_blur, labels, p))
     keys, dsum, cnt, jcnt = _boundary_pairs(labels, lab_blur, depth, p.band, p.jump_rel)
     ea, eb = (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64)
     total = float((labels >= 0).sum())
@@ -355,11 +405,12 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
         n_a, n_b = regions.n[ea], regions.n[eb]
         fits, geo_cost = _union_fits(regions, ea, eb, p)
         geom = fits & (jcnt <= p.max_jump_fraction * cnt)
+        texture_ok = regions.texture_compatible(ea, eb, p)
         std = regions.color_std()
         cdiff = np.linalg.norm(dsum, axis=1) / np.maximum(cnt, 1)
         ctol = p.color_tol + p.color_texture * np.minimum(std[ea], std[eb])
         cost = cdiff / ctol + geo_cost
-        cand = geom & (cdiff < ctol)
+        cand = geom & texture_ok & (cdiff < ctol)
         if not cand.any():  # phase two: small regions join their cheapest coplanar neighbour
             cand = geom & (np.minimum(n_a, n_b) < p.min_area * total)
             if not cand.any():

@@ -125,6 +125,23 @@ def test_training_free_keeps_a_shaded_wall_one_segment(noisy):
     assert cues.valid.mean() > 0.9
 
 
+def test_training_free_splits_a_busy_poster_whose_colour_matches_its_wall():
+    # wall-coloured paper with dark lines every 6 px: its colour across the border and its mean
+    # are close to the wall's, only its texture differs
+    depth = plane_depth(WALL_N, WALL_D)
+    color = wall_image(poster=False, shading=False)
+    yy, xx = np.mgrid[0:70, 0:80]
+    patch = color[60:130, 90:170]
+    patch[((yy % 6) == 0) | ((xx % 6) == 0)] = [0.25, 0.2, 0.3]
+    poster = np.zeros((H, W), bool)
+    poster[60:130, 90:170] = True
+    seg = TrainingFreeCues()(color, depth, K).segments
+    ip, cp = np.unique(seg[poster], return_counts=True)
+    iw, cw = np.unique(seg[~poster], return_counts=True)
+    assert ip[cp.argmax()] != iw[cw.argmax()]
+    assert cp.max() / poster.sum() > 0.9 and cw.max() / (~poster).sum() > 0.97
+
+
 def _occluded_wall(right_color) -> tuple[np.ndarray, np.ndarray]:
     """A wall with a box in front of its middle third (0.6 m closer): two wall parts that share no
     border in the image, the right one coloured ``right_color``."""
