@@ -85,6 +85,18 @@ def test_planar_mask_threshold_auto(cues, given, used):
     assert config.planar_mask_threshold() == used
 
 
+def test_embedding_grouping_options_reach_ransac():
+    from core.pipeline import grouping_params
+    from core.reconstruct_cli import build_parser, config_from_args
+
+    paper = config_from_args(build_parser().parse_args(
+        ["capture", "--out", "o", "--embedding-radius", "0.5", "--embedding-normal-threshold", "0"]))
+    params = grouping_params(paper)
+    assert (params.embedding_threshold, params.embedding_normal_threshold) == (0.5, 0.0)
+    default = grouping_params(config_from_args(build_parser().parse_args(["capture", "--out", "o"])))
+    assert (default.embedding_threshold, default.embedding_normal_threshold) == (0.7, 0.6)
+
+
 def test_finds_the_box_room_planes(box_room_result):
     out, _ = box_room_result
     planes = json.loads((out / "planes.json").read_text())["planes"]
