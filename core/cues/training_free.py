@@ -338,14 +338,24 @@ def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: in
         cand = fits & (cdiff < ctol) & regions.texture_compatible(ea, eb, p)
         if not cand.any():
             break
-        target = _merge_targets(np.nonzero(cand)[0], cdiff / ctol + geo_cost, ea, eb, regions.n)
-        if np.all(target == np.arange(count)):
+        merged = _apply_merges(regions, mapping, cand, cdiff / ctol + geo_cost, ea, eb)
+        if merged is None:
             break
-        uniq, new_id = np.unique(target, return_inverse=True)
-        count = len(uniq)
-        regions.merge(new_id, count)
-        mapping = new_id[mapping]
+        _new_id, mapping, count = merged
     return mapping, count
+
+
+def _apply_merges(regions: "_Regions", mapping: np.ndarray, cand: np.ndarray, cost: np.ndarray,
+                  ea: np.ndarray, eb: np.ndarray):
+    """One matching round over the candidate pairs: merge the regions' statistics and return
+    ``(new_id, mapping, count)`` (old region -> new region, superpixel -> new region, regions),
+    or None when nothing merges."""
+    target = _merge_targets(np.nonzero(cand)[0], cost, ea, eb, regions.n)
+    if np.all(target == np.arange(len(target))):
+        return None
+    uniq, new_id = np.unique(target, return_inverse=True)
+    regions.merge(new_id, len(uniq))
+    return new_id, new_id[mapping], len(uniq)
 
 
 def superpixels(color: np.ndarray, depth: np.ndarray, normals: np.ndarray,
@@ -415,13 +425,10 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
             cand = geom & (np.minimum(n_a, n_b) < p.min_area * total)
             if not cand.any():
                 break
-        target = _merge_targets(np.nonzero(cand)[0], cost, ea, eb, regions.n)
-        if np.all(target == np.arange(count)):
+        merged = _apply_merges(regions, mapping, cand, cost, ea, eb)
+        if merged is None:
             break
-        uniq, new_id = np.unique(target, return_inverse=True)
-        count = len(uniq)
-        regions.merge(new_id, count)
-        mapping = new_id[mapping]
+        new_id, mapping, count = merged
         ea, eb, dsum, cnt, jcnt = _aggregate_edges(new_id[ea], new_id[eb], dsum, cnt, jcnt)
     if p.far_color_tol > 0:
         mapping, count = _merge_disjoint_coplanar(regions, mapping, count, total, p)
