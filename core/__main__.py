@@ -14,6 +14,7 @@ COMMANDS = {
     "synth": ("core.synth.cli", "generate a synthetic room with ground-truth planes"),
     "evaluate": ("core.evaluate.cli", "score a result against ground truth"),
     "evaluate-depth": ("core.evaluate.depth_cli", "score multi-view stereo depth against GT"),
+    "evaluate-cues": ("core.evaluate.cues_cli", "score 2-D plane segments against GT masks"),
     "benchmark": ("core.benchmark.cli", "run methods over a split of synthetic scenes"),
     "polygons": ("core.polygons_cli", "clean plane polygons of a result folder, as JSON"),
     "speed": ("core.speed.cli", "time the stages against Open3D on the same inputs"),
