@@ -1,4 +1,4 @@
-"""``python -m core evaluate-cues SCENE [SCENE ...] [--step 10] [--cues default|oracle] [--json OUT]``.
+"""``python -m core evaluate-cues SCENE... [--step 10] [--cues default|oracle] [--set N=V] [--json OUT]``.
 
 Runs a cue provider on every ``--step``-th frame of synthetic scenes (at the pipeline's cue
 resolution) and scores its 2-D plane segments against the scenes' GT instance masks
@@ -26,12 +26,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenes", nargs="+", help="synthetic scene folders (with gt/instances)")
     p.add_argument("--step", type=int, default=10, help="score every N-th frame (default 10)")
     p.add_argument("--cues", choices=("default", "oracle"), default="default")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a TrainingFreeParams field for --cues default, e.g. far_color_tol=0 "
+                        "(repeatable; values are JSON)")
     p.add_argument("--kinds", type=int, default=12, help="plane kinds listed per scene")
     p.add_argument("--json", metavar="OUT", help="write every scene's scores here")
     return p
 
 
-def score_scene(scene: Path, step: int, cues: str) -> CueScores:
+def provider_params(pairs: list[str]) -> dict:
+    """``["far_color_tol=0", ...]`` -> ``{"far_color_tol": 0}``; unknown names are refused."""
+    from dataclasses import fields
+
+    from ..cues.training_free import TrainingFreeParams
+
+    known = {f.name for f in fields(TrainingFreeParams)}
+    out = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or name not in known:
+            raise ValueError(f"--set {pair!r}: expected NAME=VALUE with NAME one of "
+                             f"{', '.join(sorted(known))}")
+        out[name] = json.loads(value)
+    return out
+
+
+def score_scene(scene: Path, step: int, cues: str, params: dict | None = None) -> CueScores:
     from ..cues import make_provider
     from ..cues.base import cue_size, resize_inputs
     from ..cues.oracle import OracleCues, read_instance_mask
@@ -45,7 +65,8 @@ def score_scene(scene: Path, step: int, cues: str) -> CueScores:
     kinds = {int(p["id"]): str(p["kind"]) for p in json.loads(planes_file.read_text())["planes"]}
     picked = list(range(0, len(capture.frames), max(1, step)))
     names = [capture.frames[i].name for i in picked]
-    provider = OracleCues.from_scene(scene, names) if cues == "oracle" else make_provider(cues)
+    provider = (OracleCues.from_scene(scene, names) if cues == "oracle"
+                else make_provider(cues, **(params or {})))
     scores = CueScores()
     for n, i in enumerate(picked):
         frame = capture.frames[i]
@@ -72,10 +93,15 @@ def main(argv: list[str]) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
+    try:
+        params = provider_params(args.set)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     results, total, failed = {}, CueScores(), False
     for scene in map(Path, args.scenes):
         try:
-            s = score_scene(scene, args.step, args.cues)
+            s = score_scene(scene, args.step, args.cues, params)
         except (AirPlanesError, OSError, KeyError, ValueError) as exc:
             print(f"{scene}: {exc}", file=sys.stderr)
             failed = True

@@ -89,3 +89,10 @@ def test_cli_names_a_folder_that_is_not_a_scene(tmp_path):
     proc = _run(tmp_path / "nowhere")
     assert proc.returncode == 1
     assert "nowhere" in proc.stderr
+
+
+def test_cli_sets_provider_parameters(tiny_scene):
+    proc = _run(tiny_scene, "--step", "3", "--set", "no_such_field=1")
+    assert proc.returncode == 2 and "no_such_field" in proc.stderr
+    off = _run(tiny_scene, "--step", "3", "--set", "far_color_tol=0", "--set", "texture_ratio=0")
+    assert off.returncode == 0, off.stderr[-2000:]
