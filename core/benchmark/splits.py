@@ -104,6 +104,9 @@ def ensure_scene(cache: Path, split: str, spec: SceneSpec, noisy: bool = False,
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
         raise SceneGenerationError(f"generating {final.name} failed (exit {proc.returncode}): "
                                    + " | ".join(tail))
+    if is_scene(final):  # another run generated it meanwhile and may be reading it: keep that one
+        shutil.rmtree(partial, ignore_errors=True)
+        return final
     if final.exists():  # a stale, incomplete folder from elsewhere
         shutil.rmtree(final)
     os.replace(partial, final)

@@ -61,6 +61,25 @@ def test_scene_cache_names_and_generator_command(tmp_path, monkeypatch):
     assert default_cache().name == "synth"
 
 
+def test_a_scene_another_run_finished_meanwhile_is_kept(tmp_path, monkeypatch):
+    """Two benchmark runs generating one scene at once: the later one must not replace the folder
+    the earlier one's worker may already be reading."""
+    import core.benchmark.splits as splits
+
+    spec = SceneSpec(1000, "simple")
+    final = scene_dir(tmp_path, "val", spec, False, None, [])
+    script = ("import pathlib, sys\n"
+              "for d, tag in ((pathlib.Path(sys.argv[1]), 'ours'), (pathlib.Path(sys.argv[2]), 'theirs')):\n"
+              "    (d / 'gt').mkdir(parents=True, exist_ok=True)\n"
+              "    (d / 'camera-intrinsics.txt').write_text(tag)\n"
+              "    (d / 'gt' / 'planes_mesh.ply').write_text(tag)\n")
+    monkeypatch.setattr(splits, "synth_command",
+                        lambda out, *a: [sys.executable, "-c", script, str(out), str(final)])
+    got = splits.ensure_scene(tmp_path, "val", spec)
+    assert got == final and (final / "camera-intrinsics.txt").read_text() == "theirs"
+    assert [p.name for p in final.parent.iterdir()] == [final.name]  # our partial copy is gone
+
+
 def _row(method, chamfer, ok=True, seconds=2.0):
     row = {"method": method, "ok": ok}
     if ok:
