@@ -32,9 +32,9 @@ instance segmentation built from the colour image together with the depth:
    The colour phase also needs the two regions' *texture* (mean Lab gradient magnitude, away
    from superpixel borders) to be alike: a busy poster on a plain wall whose colour it shares at
    the border stays apart (phase two ignores texture as it ignores colour: gating it too left
-   rugs and shelves in fragments on val). A third phase joins regions that share no border but fit one plane and
-   have alike mean colours and textures: a wall or floor cut in two by a chair or table in front
-   of it is one plane, and the MLP must not be taught to push its two parts apart.
+   rugs and shelves in fragments on val). A third phase joins regions that share no border but
+   fit one plane and have alike mean colours and textures: a wall or floor cut in two by a chair
+   or table in front of it is one plane, and the MLP must not be taught to push its parts apart.
 5. **Embedding**: segments sorted by size get :func:`core.cues.base.lattice_codes` (integer
    lattice, pairwise distance >= 1 > t_e = 0.9); pixels without depth get zeros and are invalid.
 6. **Planar probability**: ``p_local * p_segment`` where ``p_local = exp(-(a / curvature_deg)^2 / 2)``
@@ -130,7 +130,7 @@ def _sq_dist_sum(normal, d, n, s1, s2):
 
 
 class _Regions:
-    """Additive statistics of the current regions (moments of points and colour)."""
+    """Additive statistics of the current regions (moments of points and colour, texture sums)."""
 
     def __init__(self, labels: np.ndarray, pts: np.ndarray, lab: np.ndarray, count: int,
                  texture: np.ndarray | None = None):
@@ -159,7 +159,8 @@ class _Regions:
         self.n, self.s1, self.s2, self.c1, self.c2, self.t1, self.tn = (
             red(a) for a in (self.n, self.s1, self.s2, self.c1, self.c2, self.t1, self.tn))
 
-    def texture_compatible(self, ea: np.ndarray, eb: np.ndarray, p: "TrainingFreeParams") -> np.ndarray:
+    def texture_compatible(self, ea: np.ndarray, eb: np.ndarray,
+                           p: "TrainingFreeParams") -> np.ndarray:
         """Per region pair: whether neither side is much more textured than the other (a busy
         poster next to a plain wall is not; regions without texture samples always are)."""
         if p.texture_ratio <= 0:
@@ -304,8 +305,10 @@ def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: Training
     n_a, n_b = regions.n[ea], regions.n[eb]
     normal_u, d_u, mean_u = _plane_fit(n_a + n_b, regions.s1[ea] + regions.s1[eb],
                                        regions.s2[ea] + regions.s2[eb])
-    rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, regions.s1[ea], regions.s2[ea]) / np.maximum(n_a, 1))
-    rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, regions.s1[eb], regions.s2[eb]) / np.maximum(n_b, 1))
+    rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, regions.s1[ea], regions.s2[ea])
+                    / np.maximum(n_a, 1))
+    rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, regions.s1[eb], regions.s2[eb])
+                    / np.maximum(n_b, 1))
     z = mean_u[:, 2]
     tol = p.plane_tol + p.plane_tol_rel * z * z
     fits = (rms_a < tol) & (rms_b < tol)
@@ -321,8 +324,8 @@ def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: in
     """Phase three: merge regions of one plane that an occluder cut apart (they share no border,
     so phases one and two never test them): every pair of regions of at least ``far_min_area`` of
     the image whose union fits one plane and whose mean colours agree, in matching rounds as
-    above. Ground-truth planes split in a view this way kept about half as much of their pixels in
-    one segment as planes seen whole (val split)."""
+    above. Without it, GT planes cut apart in a view kept 67% of their pixels in their largest
+    segment, planes seen whole 90% (12 val scenes, ``python -m core evaluate-cues``)."""
     for _ in range(p.max_rounds):
         big = np.flatnonzero(regions.n >= p.far_min_area * total)
         if len(big) < 2:

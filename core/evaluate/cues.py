@@ -44,7 +44,8 @@ class CueScores:
 
     @property
     def purity_whole(self) -> float:
-        return (self.plane_in_largest - self.cut_in_largest) / max(self.plane_pixels - self.cut_pixels, 1)
+        whole = self.plane_pixels - self.cut_pixels
+        return (self.plane_in_largest - self.cut_in_largest) / max(whole, 1)
 
     @property
     def purity_cut(self) -> float:

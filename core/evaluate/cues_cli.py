@@ -1,4 +1,5 @@
-"""``python -m core evaluate-cues SCENE... [--step 10] [--cues default|oracle] [--set N=V] [--json OUT]``.
+"""``python -m core evaluate-cues SCENE... [--step 10] [--cues default|oracle] [--set N=V]
+[--json OUT]``.
 
 Runs a cue provider on every ``--step``-th frame of synthetic scenes (at the pipeline's cue
 resolution) and scores its 2-D plane segments against the scenes' GT instance masks
