@@ -102,9 +102,11 @@ def add_frame(scores: CueScores, segments: np.ndarray, gt: np.ndarray, kinds: di
         raise ValueError(f"segments {segments.shape} and GT mask {gt.shape} differ in size")
     has = segments >= 0
     image = float(segments.size)
+    if not has.any():  # e.g. a frame without valid depth: nothing to score
+        return
     # precision: every segment pixel, non-planar GT as label 0
     s_id, g_id, cnt = _pair_counts(segments[has], gt[has] + 1)
-    n_seg = int(s_id.max()) + 1 if len(s_id) else 0
+    n_seg = int(s_id.max()) + 1
     main_count = _max_per(s_id, cnt, n_seg)
     scores.segment_pixels += cnt.sum()
     scores.segment_on_main += main_count.sum()
@@ -126,8 +128,7 @@ def add_frame(scores: CueScores, segments: np.ndarray, gt: np.ndarray, kinds: di
         scores.kind_pixels[names[i]] += pix[i]
         scores.kind_owned[names[i]] += own[i]
     # purity per GT plane over pixels with a segment
-    p_sel = planar
-    gp, cp = g_id[p_sel] - 1, cnt[p_sel]
+    gp, cp = g_id[planar] - 1, cnt[planar]
     if len(gp) == 0:
         return
     n_gt = int(gp.max()) + 1

@@ -53,6 +53,9 @@ def test_small_planes_and_sizes():
     add_frame(s, np.zeros((100, 100), np.int32), gt, {0: "poster"})
     assert s.plane_pixels == 0
     assert s.owned()["poster"][1] == 0.0  # its segment is mostly non-planar background
+    empty = CueScores()  # a frame without a single segment pixel (no valid depth) adds nothing
+    add_frame(empty, np.full((100, 100), -1, np.int32), gt, {0: "poster"})
+    assert empty.segment_pixels == 0 and empty.plane_pixels == 0 and not empty.owned()
     with pytest.raises(ValueError, match="differ in size"):
         add_frame(s, np.zeros((10, 10), np.int32), gt, {})
 
