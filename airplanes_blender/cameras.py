@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
-from mathutils import Matrix
 import numpy as np
+from mathutils import Matrix
 
 from .worker import extension_root, worker_env
 

@@ -19,8 +19,15 @@ import bpy
 
 from .compat import set_base_color
 from .result_data import PLANES_JSON, ResultError, read_result
-from .result_import import (add_embedding_colors, capture_frame, fill_mesh, new_plane_object,
-                            plane_rgba, set_plane_properties, plane_name)
+from .result_import import (
+    add_embedding_colors,
+    capture_frame,
+    fill_mesh,
+    new_plane_object,
+    plane_name,
+    plane_rgba,
+    set_plane_properties,
+)
 
 TRACK_ID = "track_id"
 

@@ -32,7 +32,7 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
         box.label(text="Parameters", icon="PREFERENCES")
         box.prop(settings, "method")
         row = box.row(align=True)
-        row.prop(settings, "up_axis")
+        row.prop(settings, "up")
         row.prop(settings, "scale")
         box.prop(settings, "depth")
         if settings.method != "geometry":

@@ -1,6 +1,6 @@
 """Clean plane geometry: clean polygons instead of jagged triangles, and no gaps where planes meet.
 
-The polygons come from the engine (``core.plane_polygons.mesh_polygons``, ``core.plane_gaps``);
+The polygons come from the engine (``core.polygons.outline.mesh_polygons``, ``core.polygons.gaps``);
 here they become Blender faces. A polygon with holes is cut into n-gons by Blender's constrained
 Delaunay triangulation (``delaunay_2d_cdt``, output type 5: n-gons that are valid BMesh faces,
 holes left out), in the plane's 2-D basis, then lifted back onto the plane exactly.
@@ -17,12 +17,28 @@ import numpy as np
 from mathutils import Vector
 from mathutils.geometry import delaunay_2d_cdt
 
-from ..core.plane_gaps import close_gaps
-from ..core.plane_polygons import (PlanePolygon, lift_to_plane, mesh_polygons, plane_basis,
-                                   point_in_loop, signed_area)
-from .plane_objects import (CLEAN, capture_vertices, face_starts, frame_matrix, plane_of,
-                            polygons, store_plane, transform_points, triangles, world_plane,
-                            world_vertices)
+from ..core.polygons.gaps import close_gaps
+from ..core.polygons.outline import (
+    PlanePolygon,
+    lift_to_plane,
+    mesh_polygons,
+    plane_basis,
+    point_in_loop,
+    signed_area,
+)
+from .plane_objects import (
+    CLEAN,
+    capture_vertices,
+    face_starts,
+    frame_matrix,
+    plane_of,
+    polygons,
+    store_plane,
+    transform_points,
+    triangles,
+    world_plane,
+    world_vertices,
+)
 
 _CDT_NGONS_NO_HOLES = 5
 _CDT_EPSILON = 1e-6  # metres: CDT merges vertices closer than this
@@ -166,7 +182,7 @@ def _to_capture(obj: bpy.types.Object, polygon: PlanePolygon) -> PlanePolygon:
 def close_plane_gaps(objects: list[bpy.types.Object], max_gap: float = 0.15,
                      min_angle_deg: float = 30.0, tolerance: float = 0.02) -> int:
     """Extend ``objects``' clean polygons to the lines where neighbouring planes meet
-    (``core.plane_gaps.close_gaps``) and give each plane those polygons as its faces."""
+    (``core.polygons.gaps.close_gaps``) and give each plane those polygons as its faces."""
     owner, polys = [], []
     for k, obj in enumerate(objects):
         parts = world_polygons(obj, tolerance)

@@ -11,12 +11,22 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core.colors import plane_colors
-from ..core.plane_polygons import fit_plane
+from ..core.planes.colors import plane_colors
+from ..core.polygons.outline import fit_plane
 from .compat import set_base_color
-from .plane_objects import (CLEAN, capture_from_local, capture_vertices, face_starts, is_plane,
-                            plane_of, polygons, project_onto_plane, store_plane,
-                            transform_points, world_plane)
+from .plane_objects import (
+    CLEAN,
+    capture_from_local,
+    capture_vertices,
+    face_starts,
+    is_plane,
+    plane_of,
+    polygons,
+    project_onto_plane,
+    store_plane,
+    transform_points,
+    world_plane,
+)
 
 
 class PlaneEditError(ValueError):

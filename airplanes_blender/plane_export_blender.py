@@ -1,11 +1,11 @@
-"""Planes as a JSON document for AR and robotics (``core.plane_export``), from plane objects.
+"""Planes as a JSON document for AR and robotics (``core.polygons.export``), from plane objects.
 
 Coordinates: the document's polygons and plane equations are in **world coordinates of the
 Blender scene** (metres, Z up, ``frame: "world"``, ``up: [0, 0, 1]``), so they include whatever
 the frame empty and the objects' transforms do. Each plane's record also keeps its equation in
 the capture frame (``capture_normal``, ``capture_offset``: the worker's planes.json frame, see
 ``plane_objects``) and ``capture_to_world`` (4x4, row-major), to relate the planes to the
-capture's own camera poses. core.plane_export's reader keeps these extra keys.
+capture's own camera poses. core.polygons.export's reader keeps these extra keys.
 
 A result imported as one mesh exports one plane per material slot; its planes' equations are in
 the mesh's coordinates, so there ``capture_to_world`` is the object's world matrix.
@@ -18,11 +18,18 @@ import os
 import bpy
 import numpy as np
 
-from ..core.plane_export import planes_document, write_planes_document
-from ..core.plane_polygons import PlanePolygon
+from ..core.polygons.export import planes_document, write_planes_document
+from ..core.polygons.outline import PlanePolygon
 from .plane_cleanup import mesh_part_polygons, world_polygons
-from .plane_objects import (carry_plane, frame_matrix, is_plane_mesh, plane_of, triangle_slots,
-                            triangles, world_vertices)
+from .plane_objects import (
+    carry_plane,
+    frame_matrix,
+    is_plane_mesh,
+    plane_of,
+    triangle_slots,
+    triangles,
+    world_vertices,
+)
 
 WORLD_UP = [0.0, 0.0, 1.0]
 

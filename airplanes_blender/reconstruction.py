@@ -14,9 +14,9 @@ import bpy
 from . import ADDON_ID
 from .job_runner import JobResult, WorkerJob, WorkerMessage
 from .live_update import LivePlanes
-from .result_data import ResultError
 from .preferences import worker_python
 from .properties import AirPlanesSettings
+from .result_data import ResultError
 from .worker import extension_root, reconstruct_command, worker_env
 
 _active: WorkerJob | None = None  # the running job, shared by the panel and the cancel operator
@@ -64,14 +64,14 @@ def start(context: bpy.types.Context, settings: AirPlanesSettings, capture: Path
     if active_job() is not None:
         raise ReconstructionError("a reconstruction is already running")
     python, _source = worker_python(context)
-    argv = reconstruct_command(python, capture, out, settings.params())
+    argv = reconstruct_command(python, capture, out, settings.config())
     job = WorkerJob(argv, cwd=extension_root(), env=worker_env())
     try:
         job.start()
     except Exception as exc:
         raise ReconstructionError(str(exc)) from exc
     _active = job
-    _live = LivePlanes(context.scene) if settings.params().online else None
+    _live = LivePlanes(context.scene) if settings.config().online else None
     settings.status, settings.progress = "RUNNING", 0.0
     settings.stage, settings.message = "starting", ""
     settings.result_dir = str(out)

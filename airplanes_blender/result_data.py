@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.plyio import read_ply
+from ..core.results.ply import read_ply
 
 PLANES_JSON = "planes.json"
 PLANAR_MESH = "planar_mesh.ply"

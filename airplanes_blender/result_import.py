@@ -13,10 +13,10 @@ import os
 from dataclasses import dataclass
 
 import bpy
-from mathutils import Matrix
 import numpy as np
+from mathutils import Matrix
 
-from ..core.gravity import kind_name
+from ..core.planes.kinds import kind_name
 from .compat import set_base_color
 from .result_data import PlaneRecord, ResultData, ResultError, read_result
 

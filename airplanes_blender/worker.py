@@ -20,7 +20,6 @@ from __future__ import annotations
 import os
 import shutil
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 from ..core.config import ReconstructionConfig
@@ -60,51 +59,12 @@ def resolve_python(configured: str = "") -> tuple[str, str]:
     return sys.executable, "Blender's Python"
 
 
-# The worker's own defaults (core/config.py, numpy-only imports), so the UI never restates them.
-_D = ReconstructionConfig()
-
-
-@dataclass(frozen=True)
-class ReconstructParams:
-    """The worker options the UI exposes; ``max_keyframes`` 0 means no limit."""
-
-    method: str = _D.method
-    cues: str = _D.cues
-    weights: str = ""
-    voxel_size: float = _D.voxel_size
-    max_depth: float = _D.max_depth
-    max_keyframes: int = 0
-    min_translation: float = _D.keyframe_translation
-    min_rotation_deg: float = _D.keyframe_rotation_deg
-    up: str = _D.up
-    scale: float = _D.scale
-    online: bool = False  # --online: live planes while it runs (AirPlanes method only)
-    online_every: int = _D.online_every
-    depth: str = _D.depth  # auto | sensor | mvs (multi-view stereo from the colour images)
-    planar_threshold: float | None = None  # AirPlanes methods; 0 keeps every voxel; None: auto
-
-
 def reconstruct_command(python: str, capture: str | os.PathLike, out: str | os.PathLike,
-                        params: ReconstructParams = ReconstructParams()) -> list[str]:
-    """The worker's argument list (for ``subprocess``, never a shell string)."""
-    argv = [python, "-m", "core", "reconstruct", str(capture), "--out", str(out),
-            "--method", params.method,
-            "--voxel-size", f"{params.voxel_size:g}",
-            "--max-depth", f"{params.max_depth:g}",
-            "--keyframe-translation", f"{params.min_translation:g}",
-            "--keyframe-rotation", f"{params.min_rotation_deg:g}",
-            "--up", params.up, "--scale", f"{params.scale:g}", "--depth", params.depth]
-    if params.method != "geometry":
-        argv += ["--cues", params.cues]
-        if params.planar_threshold is not None:
-            argv += ["--planar-threshold", f"{params.planar_threshold:g}"]
-        if params.weights:
-            argv += ["--weights", params.weights]
-    if params.max_keyframes > 0:
-        argv += ["--max-keyframes", str(params.max_keyframes)]
-    if params.online:
-        argv += ["--online", "--online-every", str(params.online_every)]
-    return argv
+                        config: ReconstructionConfig | None = None) -> list[str]:
+    """The worker's argument list (for ``subprocess``, never a shell string): the options of
+    ``config`` that differ from the defaults, which the worker shares (core/config.py)."""
+    argv = [python, "-m", "core", "reconstruct", str(capture), "--out", str(out)]
+    return argv + (config or ReconstructionConfig()).to_argv()
 
 
 def worker_env() -> dict[str, str]:

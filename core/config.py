@@ -1,85 +1,332 @@
-"""All parameters of one reconstruction, with the paper's values as defaults (NOTES.md)."""
+"""Every parameter of one reconstruction, in one place.
+
+Each field of :class:`ReconstructionConfig` carries its help text, unit, range and (for choices)
+the label and description of each value. The worker's command line (core/cli/reconstruct.py), the
+argument list the Blender side starts the worker with (:meth:`ReconstructionConfig.to_argv`), the
+Blender properties (airplanes_blender/properties.py) and the stage parameter objects
+(:meth:`tsdf_params`, :meth:`grouping_params`, ...) are all derived from it, so adding an option is
+one field here. Defaults are the paper's values except where docs/METHOD.md says why not.
+
+The Blender side imports this module: it imports no torch (stage parameter objects are built
+by methods that import their stage lazily).
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
 
 from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 
-# geometry: the paper's geometry-only RANSAC baseline; airplanes: 2-D cues distilled by the
-# per-scene MLP, RANSAC on geometry + embeddings; airplanes-fused: the paper's ablation without
-# test-time optimisation (per-pixel embeddings averaged in the TSDF instead of the MLP).
-METHODS = ("airplanes", "geometry", "airplanes-fused")
-CUES = ("default", "oracle", "learned")
-PAPER_PLANAR_THRESHOLD = 0.25  # NOTES.md step 2
-UP_AXES = ("auto", "+x", "-x", "+y", "-y", "+z", "-z")
-# sensor: the capture's depth images; mvs: multi-view stereo from the colour images (core/mvs);
-# auto: sensor when every frame has depth, else mvs.
-DEPTH_SOURCES = ("auto", "sensor", "mvs")
+PAPER_PLANAR_THRESHOLD = 0.25  # docs/METHOD.md, fusion: the planar mask
+
+
+@dataclass(frozen=True)
+class Option:
+    """What a config field means: for help texts, parsing, validation and the Blender UI."""
+
+    help: str
+    label: str = ""  # the name a person reads (Blender property name); default from the field
+    group: str = "reconstruction"  # argparse group and Blender panel section
+    unit: str = ""  # "m", "deg", "px", "GiB", "s" or ""
+    min: float | None = None
+    max: float | None = None
+    min_exclusive: bool = False  # ``min`` itself is not allowed (a size must be > 0)
+    soft_max: float | None = None  # the UI slider's end; typing may go up to ``max``
+    choices: tuple[tuple[str, str, str], ...] = ()  # (value, label, description)
+    path: str = ""  # "file" or "dir" for path-valued strings
+    none_means: str = ""  # for ``X | None`` fields: what leaving it unset does
+
+
+def option(default, help: str, **meta) -> typing.Any:
+    return field(default=default, metadata={"option": Option(help=help, **meta)})
+
+
+def _choices(*items: tuple[str, str, str]) -> tuple[tuple[str, str, str], ...]:
+    return tuple(items)
+
+
+METHOD_CHOICES = _choices(
+    ("airplanes", "AirPlanes",
+     "2-D plane cues distilled by a per-scene MLP into 3D-consistent embeddings; RANSAC on "
+     "geometry and embeddings (splits posters, doors and frames from their walls)"),
+    ("geometry", "Geometry",
+     "TSDF mesh + sequential RANSAC on geometry alone (the paper's geometry-only baseline)"),
+    ("airplanes-fused", "Fused Embeddings",
+     "per-pixel embeddings averaged in the TSDF, no per-scene MLP (the paper's ablation: faster, "
+     "less consistent)"),
+)
+CUE_CHOICES = _choices(
+    ("default", "Training-free", "colour superpixels merged by plane fit; needs no weights"),
+    ("learned", "Learned", "a cue network loaded (tensors only) from --weights"),
+    ("oracle", "Ground Truth", "instance masks of a synthetic scene (gt/instances), for testing"),
+)
+UP_CHOICES = _choices(
+    ("auto", "Auto", "from the cameras and the floor"),
+    ("+z", "+Z", "the capture's +Z is up"), ("-z", "-Z", "the capture's -Z is up"),
+    ("+y", "+Y", "the capture's +Y is up"), ("-y", "-Y", "the capture's -Y is up (OpenCV)"),
+    ("+x", "+X", "the capture's +X is up"), ("-x", "-X", "the capture's -X is up"),
+)
+DEPTH_CHOICES = _choices(
+    ("auto", "Auto", "the capture's depth images when every frame has one, else multi-view "
+                     "stereo"),
+    ("sensor", "Sensor", "the capture's depth images (fails on a capture without depth)"),
+    ("mvs", "Multi-view Stereo", "depth from the posed colour images alone"),
+)
+DEVICE_CHOICES = _choices(
+    ("auto", "Auto", "CUDA when torch sees a GPU, else the CPU"),
+    ("cpu", "CPU", "the CPU"), ("cuda", "CUDA", "the first CUDA GPU"),
+)
+
+METHODS = tuple(c[0] for c in METHOD_CHOICES)
+CUES = tuple(c[0] for c in CUE_CHOICES)
+UP_AXES = tuple(c[0] for c in UP_CHOICES)
+DEPTH_SOURCES = tuple(c[0] for c in DEPTH_CHOICES)
 
 
 @dataclass
 class ReconstructionConfig:
-    method: str = "airplanes"
-    cues: str = "default"
-    weights: str | None = None  # cue-network weights for --cues learned
-    instances: str | None = None  # ground-truth instance masks folder for --cues oracle
-    # Keyframes: a new one every 10 cm or 10 degrees of camera motion.
-    keyframe_translation: float = MIN_TRANSLATION_M
-    keyframe_rotation_deg: float = MIN_ROTATION_DEG
-    max_keyframes: int | None = None
-    # Working resolution: depth is resized (nearest) to this width, keeping its aspect ratio.
-    max_width: int = 640
-    # TSDF fusion (NOTES.md step 2).
-    voxel_size: float = 0.04
-    trunc_voxels: float = 3.0
-    max_depth: float = 3.0
-    weight_cap: float = 100.0
-    memory_budget_gib: float | None = None
-    # Grouping (NOTES.md step 4).
-    seed: int = 0
-    # Per-scene MLP, offline schedule (core/embedding_mlp.py): iterations x keyframes per step.
-    mlp_iterations: int = 100
-    mlp_frames: int = 16
-    # Embedding grouping (NOTES.md: r_e 0.5, no normal test, merge below 0.2). Tuned on val (12
-    # scenes, README): r_e 0.7 and |n_s . n| > 0.6 in the inlier test. The MLP blurs embeddings
-    # across creases, so without a normal test a plane takes the band of its neighbour within r_d.
-    embedding_radius: float = 0.7
-    embedding_normal_threshold: float = 0.6
-    merge_embedding_distance: float = 0.2
-    # Harmonic encoding frequencies: the paper uses 24; 12 was better on the val split (README).
-    mlp_frequencies: int = 12
-    # World up axis for plane kinds and Z-up alignment: "auto" or one of +x -x +y -y +z -z.
-    up: str = "auto"
-    # Metres per capture unit (COLMAP and NeRF captures without depth have an arbitrary scale).
-    scale: float = 1.0
-    device: str = "auto"
-    # Depth source and multi-view stereo working width (NOTES.md step 1: 256x192 outputs).
-    depth: str = "auto"
-    mvs_width: int = 256
-    # AirPlanes methods: voxels whose fused planar probability is below this are left out of the
-    # mesh (NOTES.md step 2); 0 keeps everything; None: planar_mask_threshold() decides.
-    planar_threshold: float | None = None
-    # Online mode (core/online): planes every ``online_every`` keyframes by mean-shift
-    # (NOTES.md step 6); ``follow`` waits for new frames until ``idle_timeout`` s pass without one.
-    online: bool = False
-    online_every: int = 5
-    follow: bool = False
-    idle_timeout: float = 10.0
-    meanshift_bandwidth: float = 0.25
-    # Tuned on val (4 scenes): 8 frames per MLP iteration (the paper: up to 50) was as good or
-    # better and 6x cheaper; merging mean-shift planes whose median embeddings are within 0.5
-    # (r_e; RANSAC keeps the paper's 0.2) lowered VOI on every scene.
-    online_mlp_frames: int | None = 8  # None: the paper's schedule (all below 50, 10 + 40)
-    meanshift_merge_distance: float = 0.5
+    # What runs.
+    method: str = option("airplanes", "how planes are found", group="method",
+                         choices=METHOD_CHOICES)
+    cues: str = option("default", "where the AirPlanes methods' 2-D plane cues come from",
+                       label="Plane Cues", group="method", choices=CUE_CHOICES)
+    weights: str = option("", "cue-network weights file for --cues learned (loaded as tensors "
+                              "only)", group="method", path="file")
+    instances: str = option("", "folder of ground-truth instance masks (NAME.png per frame) for "
+                                "--cues oracle; default: the capture's gt/instances",
+                            group="method", path="dir")
+    device: str = option("auto", "where torch computes", group="method", choices=DEVICE_CHOICES)
+    seed: int = option(0, "random seed of the MLP and of RANSAC", group="method", min=0)
+    # The capture.
+    up: str = option("auto", "world up axis of the capture", label="Up Axis", group="capture",
+                     choices=UP_CHOICES)
+    scale: float = option(1.0, "metres per capture unit (for captures whose poses are not "
+                               "metric, such as COLMAP)", group="capture", min=0.0,
+                          min_exclusive=True, soft_max=100.0)
+    # Keyframes (docs/METHOD.md, keyframes).
+    keyframe_translation: float = option(
+        MIN_TRANSLATION_M, "camera motion that makes a new keyframe", label="Keyframe Distance",
+        group="keyframes", unit="m", min=0.0, soft_max=1.0)
+    keyframe_rotation: float = option(
+        MIN_ROTATION_DEG, "camera rotation that makes a new keyframe", label="Keyframe Angle",
+        group="keyframes", unit="deg", min=0.0, max=180.0)
+    max_keyframes: int = option(0, "thin the keyframes evenly to at most this many (0: no limit)",
+                                group="keyframes", min=0, soft_max=1000)
+    # Depth (docs/METHOD.md, depth).
+    depth: str = option("auto", "where the fused depth comes from", group="depth",
+                        choices=DEPTH_CHOICES)
+    max_width: int = option(640, "working image width (height keeps the aspect ratio)",
+                            group="depth", unit="px", min=16, max=8192)
+    mvs_width: int = option(256, "multi-view stereo working width (height keeps the aspect "
+                                 "ratio)", label="Stereo Width", group="depth", unit="px",
+                            min=32, max=4096)
+    max_depth: float = option(3.0, "depth readings farther than this are ignored",
+                              group="depth", unit="m", min=0.0, min_exclusive=True,
+                              max=100.0, soft_max=10.0)
+    # TSDF fusion (docs/METHOD.md, fusion).
+    voxel_size: float = option(0.04, "TSDF voxel edge; smaller keeps finer detail but needs more "
+                                     "memory and time", group="fusion", unit="m", min=0.005,
+                               max=1.0, soft_max=0.2)
+    trunc_voxels: float = option(3.0, "TSDF truncation distance, in voxels", group="fusion",
+                                 min=1.0, max=50.0)
+    weight_cap: float = option(100.0, "TSDF running-average weight cap (older depth fades "
+                                      "after this many observations)", group="fusion",
+                               min=1.0, max=1e6)
+    planar_threshold: float | None = option(
+        None, "AirPlanes methods: voxels whose fused planar probability is below this are left "
+              "out of the mesh (0 keeps everything)", group="fusion", min=0.0, max=1.0,
+        none_means=f"{PAPER_PLANAR_THRESHOLD} with oracle or learned cues, 0 with the "
+                   "training-free ones")
+    memory_budget_gib: float = option(0.0, "refuse volumes and image stacks larger than this "
+                                           "(0: half the free memory, at most 4 GiB)",
+                                      group="fusion", unit="GiB", min=0.0, max=1e4)
+    # Per-scene MLP (docs/METHOD.md, embeddings).
+    mlp_iterations: int = option(100, "per-scene MLP, offline schedule: optimisation steps",
+                                 group="embeddings", min=1, max=100_000)
+    mlp_frames: int = option(16, "per-scene MLP, offline schedule: keyframes drawn per step",
+                             group="embeddings", min=1, max=10_000)
+    mlp_frequencies: int = option(12, "per-scene MLP: harmonic encoding frequencies",
+                                  group="embeddings", min=1, max=32)
+    # Grouping (docs/METHOD.md, grouping).
+    embedding_radius: float = option(0.7, "AirPlanes RANSAC: inlier radius in embedding space",
+                                     group="grouping", min=0.0, min_exclusive=True, max=10.0)
+    embedding_normal_threshold: float = option(
+        0.6, "AirPlanes RANSAC: inliers also need |n_seed . n| above this (0: no normal check)",
+        group="grouping", min=0.0, max=1.0)
+    merge_embedding_distance: float = option(
+        0.2, "planes whose median embeddings are closer than this are merged", group="grouping",
+        min=0.0, max=10.0)
+    # Online mode (docs/METHOD.md, online).
+    online: bool = option(False, "incremental: keyframes in order, planes by mean-shift, a "
+                                 "partial result every --online-every keyframes (method "
+                                 "airplanes only)", label="Online (live planes)", group="online")
+    online_every: int = option(5, "update the planes and write a partial result every this many "
+                                  "keyframes", label="Update Every", group="online", min=1,
+                               max=10_000, soft_max=50)
+    follow: bool = option(False, "with --online: wait for new frames in the capture folder",
+                          group="online")
+    idle_timeout: float = option(10.0, "with --follow: stop after this long without a new frame",
+                                 group="online", unit="s", min=0.0, max=1e6)
+    meanshift_bandwidth: float = option(0.25, "online: mean-shift bandwidth in embedding space",
+                                        group="online", min=0.0, min_exclusive=True, max=10.0)
+    online_mlp_frames: int = option(8, "online: keyframes per MLP iteration (0: the paper's "
+                                       "schedule, up to 50)", group="online", min=0, max=10_000)
+    meanshift_merge_distance: float = option(
+        0.5, "online: merge mean-shift planes whose median embeddings are this close",
+        group="online", min=0.0, max=10.0)
+
+    def __post_init__(self) -> None:
+        problems = [p for f in config_fields() if (p := check_value(f, getattr(self, f.name)))]
+        if problems:
+            raise ValueError("; ".join(problems))
 
     def planar_mask_threshold(self) -> float:
-        """The planar threshold in use: the one given, else the paper's 0.25 for cues that carry a
-        learned or ground-truth planar probability, and 0 (keep everything) for the training-free
-        cues, whose probability left out real planes on the val split (README, Benchmark)."""
+        """The planar threshold in use: the one given, else the paper's 0.25 for cues that carry
+        a learned or ground-truth planar probability, and 0 (keep everything) for the
+        training-free cues (docs/METHOD.md, fusion)."""
         if self.planar_threshold is not None:
             return self.planar_threshold
         return PAPER_PLANAR_THRESHOLD if self.cues in ("oracle", "learned") else 0.0
 
+    def memory_budget_bytes(self) -> int:
+        """The memory budget every stage checks its allocations against."""
+        if self.memory_budget_gib > 0:
+            return int(self.memory_budget_gib * 2**30)
+        from .runtime import default_memory_budget
+
+        return default_memory_budget()
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        return dataclasses.asdict(self)
+
+    def to_argv(self) -> list[str]:
+        """The worker's flags for every field that differs from its default (floats in ``repr``
+        form, so that the worker parses exactly the value given)."""
+        default = ReconstructionConfig()
+        argv: list[str] = []
+        for f in config_fields():
+            value = getattr(self, f.name)
+            if value == getattr(default, f.name):
+                continue
+            if isinstance(value, bool):  # argparse.BooleanOptionalAction
+                argv.append(cli_flag(f) if value else f"--no-{cli_flag(f)[2:]}")
+            else:
+                argv += [cli_flag(f), repr(value) if isinstance(value, float) else str(value)]
+        return argv
+
+    # Stage parameters (imported lazily: the Blender side imports this module without torch).
+    def tsdf_params(self):
+        from .fusion.tsdf import TSDFParams
+
+        return TSDFParams(voxel_size=self.voxel_size, trunc_voxels=self.trunc_voxels,
+                          max_depth=self.max_depth, weight_cap=self.weight_cap,
+                          memory_budget_bytes=self.memory_budget_bytes())
+
+    def grouping_params(self):
+        from .planes.grouping import GroupingParams
+
+        return GroupingParams(seed=self.seed, embedding_radius=self.embedding_radius,
+                              embedding_normal_threshold=self.embedding_normal_threshold,
+                              merge_embedding_distance=self.merge_embedding_distance)
+
+    def mlp_params(self, device: str = "cpu"):
+        """The per-scene MLP with the offline schedule."""
+        from .embeddings.mlp import MLPParams
+
+        return MLPParams(offline_iterations=self.mlp_iterations, offline_frames=self.mlp_frames,
+                         n_frequencies=self.mlp_frequencies, max_depth=self.max_depth,
+                         seed=self.seed, device=device)
+
+    def online_mlp_params(self, device: str = "cpu"):
+        """The per-scene MLP with the online schedule: the paper's, or ``online_mlp_frames``
+        keyframes per iteration (a fifth of them the newest)."""
+        mlp = self.mlp_params(device)
+        if self.online_mlp_frames:
+            n = max(2, self.online_mlp_frames)
+            mlp.all_frames_below, mlp.recent_frames = n, max(1, n // 5)
+            mlp.older_frames = n - mlp.recent_frames
+        return mlp
+
+    def airplanes_params(self, device: str = "cpu"):
+        from .embeddings.airplanes import AirplanesParams
+
+        return AirplanesParams(max_depth=self.max_depth, mlp=self.mlp_params(device))
+
+    def online_plane_params(self):
+        from .online.meanshift import MeanShiftParams
+        from .online.planes import OnlinePlaneParams
+
+        grouping = self.grouping_params()
+        grouping.merge_embedding_distance = self.meanshift_merge_distance
+        return OnlinePlaneParams(meanshift=MeanShiftParams(bandwidth=self.meanshift_bandwidth),
+                                 grouping=grouping)
+
+
+def config_fields() -> tuple[dataclasses.Field, ...]:
+    return dataclasses.fields(ReconstructionConfig)
+
+
+def field_option(f: dataclasses.Field) -> Option:
+    return f.metadata["option"]
+
+
+def field_type(f: dataclasses.Field) -> type:
+    """The value type of a field (``float`` for ``float | None``)."""
+    hint = typing.get_type_hints(ReconstructionConfig)[f.name]
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    return args[0] if args else hint
+
+
+def cli_flag(f: dataclasses.Field) -> str:
+    return "--" + f.name.replace("_", "-")
+
+
+def field_label(f: dataclasses.Field) -> str:
+    return field_option(f).label or f.name.replace("_", " ").title()
+
+
+def check_value(f: dataclasses.Field, value: object) -> str:
+    """Why ``value`` is not allowed for field ``f``, or "" when it is."""
+    opt, kind = field_option(f), field_type(f)
+    if value is None:
+        return "" if opt.none_means else f"{cli_flag(f)} needs a value"
+    if kind is bool:
+        return "" if isinstance(value, bool) else f"{cli_flag(f)} must be true or false"
+    if kind is str:
+        allowed = [c[0] for c in opt.choices]
+        if not isinstance(value, str) or (allowed and value not in allowed):
+            return f"{cli_flag(f)} must be one of {', '.join(allowed)}, not {value!r}"
+        return ""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+            kind is int and not isinstance(value, int)):
+        return f"{cli_flag(f)} must be {'an integer' if kind is int else 'a number'}"
+    if not math.isfinite(value):
+        return f"{cli_flag(f)} must be finite, not {value}"
+    if opt.min is not None and (value < opt.min or (opt.min_exclusive and value == opt.min)):
+        return f"{cli_flag(f)} must be {'above' if opt.min_exclusive else 'at least'} " \
+               f"{opt.min:g}{_unit(opt)}, not {value:g}"
+    if opt.max is not None and value > opt.max:
+        return f"{cli_flag(f)} must be at most {opt.max:g}{_unit(opt)}, not {value:g}"
+    return ""
+
+
+def _unit(opt: Option) -> str:
+    return {"m": " m", "deg": " degrees", "px": " pixels", "GiB": " GiB", "s": " s"}.get(
+        opt.unit, "")
+
+
+def range_text(f: dataclasses.Field) -> str:
+    """The allowed values of a numeric field, for help texts: "metres, above 0"."""
+    opt = field_option(f)
+    parts = [_unit(opt).strip()] if opt.unit else []
+    if opt.min is not None and opt.max is not None and not opt.min_exclusive:
+        parts.append(f"{opt.min:g} to {opt.max:g}")
+    else:
+        if opt.min is not None:
+            parts.append(f"{'above' if opt.min_exclusive else 'at least'} {opt.min:g}")
+        if opt.max is not None:
+            parts.append(f"at most {opt.max:g}")
+    return ", ".join(parts)

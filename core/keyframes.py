@@ -17,13 +17,13 @@ MIN_ROTATION_DEG = 10.0
 
 
 def select_keyframes(poses: np.ndarray, min_translation: float = MIN_TRANSLATION_M,
-                     min_rotation_deg: float = MIN_ROTATION_DEG, max_keyframes: int | None = None
+                     min_rotation_deg: float = MIN_ROTATION_DEG, max_keyframes: int = 0
                      ) -> list[int]:
     """Indices of keyframes among ``poses`` (N, 4, 4) camera-to-world.
 
     The scan is sequential by nature (each decision depends on the last keyframe), so it is a loop
     over frames, each step vectorised; N is the number of frames, not pixels or vertices.
-    With ``max_keyframes`` the selection is thinned evenly to at most that many.
+    With ``max_keyframes`` (0: no limit) the selection is thinned evenly to at most that many.
     """
     if len(poses) == 0:
         raise EmptyResultError("the capture has no frames")
@@ -37,7 +37,7 @@ def select_keyframes(poses: np.ndarray, min_translation: float = MIN_TRANSLATION
         if moved >= min_translation or cos_theta <= cos_min:
             keep.append(i)
             last = poses[i]
-    if max_keyframes is not None and len(keep) > max_keyframes:
+    if max_keyframes and len(keep) > max_keyframes:
         pick = np.linspace(0, len(keep) - 1, max_keyframes).round().astype(int)
         keep = [keep[i] for i in np.unique(pick)]
     return keep

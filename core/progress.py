@@ -90,7 +90,3 @@ class Progress:
 
 
 ProgressCallback = Callable[[float, str], None]
-
-
-def null_callback(fraction: float, message: str = "") -> None:
-    """A stage callback that reports nowhere (for tests and benchmarks)."""

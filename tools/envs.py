@@ -58,7 +58,7 @@ def ensure_bpy42_venv() -> Path:
 
 
 def ensure_peers_venv() -> Path:
-    """``.venv-peers`` with Open3D (CPU build), for ``python -m core speed --peer-python``."""
+    """``.venv-peers`` with Open3D (CPU build), for ``python -m lab speed --peer-python``."""
     return ensure_venv(".venv-peers", [OPEN3D_PEER], interpreter=find_python311())
 
 

@@ -22,8 +22,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tools"))
 
-from core.colors import plane_colors  # noqa: E402
-from core.plyio import read_ply, write_ply  # noqa: E402
+from core.planes.colors import plane_colors  # noqa: E402
+from core.results.ply import read_ply, write_ply  # noqa: E402
 
 
 def gt_as_result(scene: Path, folder: Path) -> Path:

@@ -1,4 +1,4 @@
-"""2-D plane cue providers (NOTES.md step 1): planar probability, per-pixel plane embedding and
+"""2-D plane cue providers (docs/METHOD.md, cues): planar probability, per-pixel plane embedding and
 camera-frame normals per keyframe, behind one interface (:mod:`core.cues.base`).
 
 - ``default``: :class:`core.cues.training_free.TrainingFreeCues` (colour superpixels merged by
@@ -9,9 +9,14 @@ camera-frame normals per keyframe, behind one interface (:mod:`core.cues.base`).
 
 from __future__ import annotations
 
-from .base import CUE_SIZE, CueProvider, PlaneCues, cue_size, lattice_codes, resize_inputs
+from pathlib import Path
+from typing import TYPE_CHECKING
 
-PROVIDERS = ("default", "oracle", "learned")
+from ..config import CUES
+from .base import CUE_SIZE, CueProvider, PlaneCues, lattice_codes, resize_inputs
+
+if TYPE_CHECKING:
+    from ..config import ReconstructionConfig
 
 
 def make_provider(name: str, weights=None, masks=None, **kw) -> CueProvider:
@@ -33,15 +38,26 @@ def make_provider(name: str, weights=None, masks=None, **kw) -> CueProvider:
         if weights is None:
             raise WeightsError("--cues learned needs --weights PATH (a cue-network weights file)")
         return LearnedCues.from_file(weights, **kw)
-    raise ValueError(f"unknown cue provider {name!r}; choose one of {', '.join(PROVIDERS)}")
+    raise ValueError(f"unknown cue provider {name!r}; choose one of {', '.join(CUES)}")
+
+
+def config_provider(config: ReconstructionConfig, frame_names: list[str],
+                    capture_root: str | Path) -> CueProvider:
+    """The provider ``config`` asks for; the oracle reads ``config.instances`` (default: the
+    capture's ``gt/instances``), one ``NAME.png`` per keyframe name in ``frame_names``."""
+    if config.cues == "oracle":
+        from .oracle import OracleCues
+
+        folder = Path(config.instances) if config.instances else Path(capture_root) / "gt" / "instances"
+        return OracleCues.from_folder(folder, frame_names)
+    return make_provider(config.cues, weights=config.weights or None)
 
 
 __all__ = [
     "CUE_SIZE",
-    "PROVIDERS",
     "CueProvider",
     "PlaneCues",
-    "cue_size",
+    "config_provider",
     "lattice_codes",
     "make_provider",
     "resize_inputs",

@@ -93,7 +93,7 @@ def resize_inputs(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     """One keyframe at the cue resolution ``size`` (w, h): colour (area), depth (nearest), K.
 
     ``size=None`` keeps the input resolution. The aspect ratio is the caller's business: pass
-    :func:`cue_size` of the input to keep it.
+    :func:`core.imageio.fit_width` of the input to keep it.
     """
     color, depth, K = check_inputs(color, depth, K)
     h, w = depth.shape
@@ -103,14 +103,6 @@ def resize_inputs(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     color = cv2.resize(color, size, interpolation=cv2.INTER_AREA)
     depth = cv2.resize(depth, size, interpolation=cv2.INTER_NEAREST)
     return np.clip(color, 0, 1), depth, scale_intrinsics(K, (w, h), size)
-
-
-def cue_size(input_size: tuple[int, int], width: int = CUE_SIZE[0]) -> tuple[int, int]:
-    """(w, h) no wider than ``width`` with the aspect ratio of ``input_size`` (w, h)."""
-    w, h = input_size
-    if w <= width:
-        return (int(w), int(h))
-    return (int(width), max(1, round(h * width / w)))
 
 
 def lattice_codes(n: int, dim: int = 3, spacing: float = 1.0) -> np.ndarray:

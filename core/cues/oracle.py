@@ -50,11 +50,16 @@ class OracleCues:
         self.codes = lattice_codes(max_planes + 1, self.embedding_dim)  # last one: non-planar
 
     @classmethod
+    def from_folder(cls, folder: str | Path, frame_names: Sequence[str], **kw) -> OracleCues:
+        """Masks ``folder/<name>.png`` in keyframe order; ``frame_names`` is read when a mask is
+        needed, so a list that grows as keyframes arrive (the online mode) works."""
+        folder = Path(folder)
+        return cls(lambda i: read_instance_mask(folder / f"{frame_names[i]}.png"), **kw)
+
+    @classmethod
     def from_scene(cls, root: str | Path, frame_names: Sequence[str], **kw) -> OracleCues:
-        """Masks ``root/gt/instances/<name>.png`` of a synthetic scene folder, in keyframe order."""
-        folder = Path(root) / "gt" / "instances"
-        names = list(frame_names)
-        return cls(lambda i: read_instance_mask(folder / f"{names[i]}.png"), **kw)
+        """Masks ``root/gt/instances/<name>.png`` of a synthetic scene folder."""
+        return cls.from_folder(Path(root) / "gt" / "instances", frame_names, **kw)
 
     def mask(self, index: int, shape: tuple[int, int]) -> np.ndarray:
         m = self._masks(index) if callable(self._masks) else self._masks[index]

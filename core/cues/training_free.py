@@ -325,7 +325,7 @@ def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: in
     so phases one and two never test them): every pair of regions of at least ``far_min_area`` of
     the image whose union fits one plane and whose mean colours agree, in matching rounds as
     above. Without it, GT planes cut apart in a view kept 67% of their pixels in their largest
-    segment, planes seen whole 90% (12 val scenes, ``python -m core evaluate-cues``)."""
+    segment, planes seen whole 90% (12 val scenes, ``python -m lab evaluate-cues``)."""
     for _ in range(p.max_rounds):
         big = np.flatnonzero(regions.n >= p.far_min_area * total)
         if len(big) < 2:

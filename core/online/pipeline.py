@@ -3,7 +3,7 @@
 Keyframes stream in (``core.online.stream``); each goes through
 :class:`core.online.reconstructor.OnlineReconstructor`; every ``config.online_every`` keyframes
 the planes are updated and an intermediate result folder is written, atomically
-(``core.output.ResultWriter``, the offline format of ``core.pipeline.write_results``), to
+(``core.results.writer.ResultWriter``, the offline format of ``core.results.write.write_result``), to
 ``DIR/partials/NNNNN`` (NNNNN = keyframes so far; the two newest are kept, so a reader never
 sees a folder being replaced), and a progress line with ``"partial": {"out", "keyframes",
 "planes"}`` says so (core/progress.py). The final result goes to ``DIR`` as offline, with
@@ -16,7 +16,6 @@ summary, label stability per update) and, for a partial, ``complete: false``.
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from pathlib import Path
@@ -24,16 +23,15 @@ from pathlib import Path
 import numpy as np
 
 from ..capture import Capture
-from ..colors import plane_colors
 from ..config import ReconstructionConfig
+from ..cues import config_provider
+from ..depth.sensor import depth_intrinsics, load_color_for_depth, load_depth
 from ..errors import CaptureError, EmptyResultError
-from ..images import depth_intrinsics, load_color_for_depth, load_depth, working_size
-from ..output import ResultWriter
-from ..pipeline import grouping_params, resolve_device, write_results
+from ..imageio import working_size
 from ..progress import Progress
-from ..tsdf import TSDFParams
-from .meanshift import MeanShiftParams
-from .planes import OnlinePlaneParams
+from ..results.write import write_result
+from ..results.writer import ResultWriter
+from ..runtime import resolve_device, torch_threads
 from .reconstructor import OnlineReconstructor, Update
 from .stream import StreamOptions, keyframe_stream
 from .timing import summarise
@@ -43,35 +41,9 @@ PARTIALS = "partials"
 KEEP_PARTIALS = 2
 
 
-def _provider(config: ReconstructionConfig, names: list[str], root: Path):
-    from ..cues import make_provider
-
-    if config.cues != "oracle":
-        return make_provider(config.cues, weights=config.weights)
-    from ..cues.oracle import OracleCues, read_instance_mask
-
-    folder = Path(config.instances) if config.instances else root / "gt" / "instances"
-    return OracleCues(lambda i: read_instance_mask(folder / f"{names[i]}.png"))
-
-
 def _reconstructor(config: ReconstructionConfig, provider, device: str) -> OnlineReconstructor:
-    from ..embedding_mlp import MLPParams
-
-    tsdf = TSDFParams(voxel_size=config.voxel_size, trunc_voxels=config.trunc_voxels,
-                      max_depth=config.max_depth, weight_cap=config.weight_cap)
-    if config.memory_budget_gib is not None:
-        tsdf.memory_budget_bytes = int(config.memory_budget_gib * 2**30)
-    mlp = MLPParams(n_frequencies=config.mlp_frequencies, seed=config.seed,
-                    max_depth=config.max_depth, device=device)
-    if config.online_mlp_frames is not None:  # a cheaper schedule: fewer frames per iteration
-        n = max(2, int(config.online_mlp_frames))
-        mlp.all_frames_below, mlp.recent_frames = n, max(1, n // 5)
-        mlp.older_frames = n - mlp.recent_frames
-    grouping = grouping_params(config)
-    grouping.merge_embedding_distance = config.meanshift_merge_distance
-    planes = OnlinePlaneParams(meanshift=MeanShiftParams(bandwidth=config.meanshift_bandwidth),
-                               grouping=grouping)
-    return OnlineReconstructor(tsdf, mlp, planes, provider, device, config.max_depth)
+    return OnlineReconstructor(config.tsdf_params(), config.online_mlp_params(device),
+                               config.online_plane_params(), provider, device, config.max_depth)
 
 
 def _load(sk, config: ReconstructionConfig, n: int):
@@ -99,32 +71,16 @@ def _online_report(rec: OnlineReconstructor, stability: list, config: Reconstruc
                 "mean_changed_fraction": float(np.mean(changed)) if changed else None}}
 
 
-def _patch_json(path: Path, patch) -> None:
-    doc = json.loads(path.read_text(encoding="utf-8"))
-    patch(doc)
-    path.write_text(json.dumps(doc, indent=2), encoding="utf-8")
-
-
 def write_update(out: Path, update: Update, capture: Capture, keep: list[int],
                  config: ReconstructionConfig, device: str, stage_seconds: dict, online: dict,
                  partial: bool) -> dict:
-    """One result folder for ``update`` (offline format plus the online extras)."""
-    quiet = Progress(weights={}, stream=None, stage_seconds=dict(stage_seconds))
+    """One result folder for ``update``: the offline format plus the online extras."""
     with ResultWriter(out) as writer:
-        summary = write_results(writer, capture, keep, config, update.mesh, update.planar,
-                                update.embeddings, device, quiet)
-        colors = plane_colors(int(update.track_ids.max()) + 1 if len(update.track_ids) else 0)
-
-        def planes(doc):
-            for entry in doc["planes"]:
-                track = int(update.track_ids[entry["id"]])
-                entry["track_id"], entry["color"] = track, colors[track].tolist()
-
-        def report(doc):
-            doc.update(complete=not partial, partial=partial, online=online)
-
-        _patch_json(writer.path("planes.json"), planes)
-        _patch_json(writer.path("report.json"), report)
+        summary = write_result(writer, capture, keep, config, update.mesh, update.planar,
+                               update.embeddings, device, stage_seconds, {},
+                               track_ids=update.track_ids,
+                               report_extra={"complete": not partial, "partial": partial,
+                                             "online": online})
         writer.commit()
     return summary
 
@@ -132,25 +88,20 @@ def write_update(out: Path, update: Update, capture: Capture, keep: list[int],
 def reconstruct_online(capture_path: str | Path, out_dir: str | Path,
                        config: ReconstructionConfig, progress: Progress) -> dict:
     """Run the online pipeline (module docstring); return the final summary."""
-    import torch
-
     out_dir = Path(out_dir)
     device = resolve_device(config.device)
     partials = out_dir / PARTIALS
-    threads = torch.get_num_threads()
-    if device == "cpu":
-        torch.set_num_threads(1)  # small ops; on a shared 2-core machine one thread is faster
     try:
-        return _run(capture_path, out_dir, partials, config, progress, device)
+        with torch_threads(1, device):  # small ops: one thread is faster on a shared machine
+            return _run(capture_path, out_dir, partials, config, progress, device)
     finally:
-        torch.set_num_threads(threads)
         shutil.rmtree(partials, ignore_errors=True)
 
 
 def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConfig,
          progress: Progress, device: str) -> dict:
     progress.stage("read", "waiting for frames" if config.follow else "reading the capture")
-    stream = keyframe_stream(capture_path, config.keyframe_translation, config.keyframe_rotation_deg,
+    stream = keyframe_stream(capture_path, config.keyframe_translation, config.keyframe_rotation,
                              config.max_keyframes, config.scale,
                              StreamOptions(follow=config.follow, idle_timeout=config.idle_timeout))
     names: list[str] = []
@@ -162,7 +113,7 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
     for sk in stream:
         if rec is None:
             progress.stage("online", "online reconstruction")
-            rec = _reconstructor(config, _provider(config, names, Path(sk.capture.root)), device)
+            rec = _reconstructor(config, config_provider(config, names, sk.capture.root), device)
             if not config.follow:
                 total = len(sk.capture.frames)
         capture = sk.capture

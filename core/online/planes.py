@@ -1,17 +1,17 @@
 """Planes from mean-shift on the embeddings together with geometry (the online grouping).
 
 Mean-shift (``core.online.meanshift``) replaces sequential RANSAC (NOTES.md step 6); the rest is
-core/grouping.py's post-processing, in the paper's order:
+core/planes/grouping.py's post-processing, in the paper's order:
 
 1. mean-shift clusters of the per-vertex embeddings (bandwidth 0.25);
-2. **split by plane fit**: each cluster gets a plane (``core.planarize.fit_planes``: median normal
+2. **split by plane fit**: each cluster gets a plane (``core.planes.planarize.fit_planes``: median normal
    and offset); its vertices within ``distance_threshold`` of it whose normal agrees
    (``|n . n_v| > normal_threshold``) keep the label, the others form a new cluster that is fitted
    again, ``split_rounds`` times (all clusters at once each round); what is still left is
    unlabelled. This separates what one embedding mode holds on different planes (a wall and the
    floor it meets, or two parallel walls far apart: components below);
 3. merge (embedding rule), connected components over mesh edges, label propagation, small
-   planes dropped, ids compacted by size -- ``core.grouping``'s functions, the offline ones.
+   planes dropped, ids compacted by size -- ``core.planes.grouping``'s functions, the offline ones.
 """
 
 from __future__ import annotations
@@ -20,9 +20,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..grouping import (GroupingParams, drop_small_planes, merge_planes, propagate_labels,
-                        relabel_compact, split_connected_components)
-from ..planarize import fit_planes
+from ..planes.grouping import (
+    GroupingParams,
+    drop_small_planes,
+    merge_planes,
+    propagate_labels,
+    relabel_compact,
+    split_connected_components,
+)
+from ..planes.planarize import fit_planes
 from .meanshift import MeanShiftParams, mean_shift
 
 

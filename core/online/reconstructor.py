@@ -7,10 +7,10 @@ the mesh re-extracted, embeddings evaluated on its vertices, planes by mean-shif
 (``core.online.planes``), planarized, ids kept stable by Hungarian matching against the last
 update (``core.online.tracking``). Each step's wall time goes into :attr:`timings`.
 
-TSDF bounds: unknown in advance, so the volume grows (``core.tsdf.grow_volume``) when a frame's
+TSDF bounds: unknown in advance, so the volume grows (``core.fusion.tsdf.grow_volume``) when a frame's
 back-projected depth reaches beyond it, by ``grow_margin`` metres more than needed so that a
 moving camera does not grow it on every frame. Mesh extraction is over the whole volume each
-update (``core.meshing.extract_mesh`` crops to the observed surface); it is not incremental.
+update (``core.fusion.meshing.extract_mesh`` crops to the observed surface); it is not incremental.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..airplanes_method import compute_cues, training_samples
-from ..embedding_mlp import EmbeddingTrainer, MLPParams
+from ..embeddings.airplanes import compute_cues, training_samples
+from ..embeddings.mlp import EmbeddingTrainer, MLPParams
 from ..errors import EmptyResultError
-from ..meshing import Mesh, extract_mesh
-from ..planarize import PlanarResult, planarize
-from ..tsdf import TSDFParams, TSDFVolume, estimate_bounds, grow_volume
+from ..fusion.meshing import Mesh, extract_mesh
+from ..fusion.tsdf import TSDFParams, TSDFVolume, estimate_bounds, grow_volume
+from ..planes.planarize import PlanarResult, planarize
 from .planes import OnlinePlaneParams, online_planes
 from .tracking import correspondence, match_tracks
 

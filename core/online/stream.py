@@ -53,7 +53,7 @@ def _file_count(path: Path) -> int:
 
 
 def keyframe_stream(path: str | Path, translation: float, rotation_deg: float,
-                    max_keyframes: int | None = None, scale: float = 1.0,
+                    max_keyframes: int = 0, scale: float = 1.0,
                     options: StreamOptions | None = None,
                     clock: Callable[[], float] = time.monotonic,
                     sleep: Callable[[float], None] = time.sleep) -> Iterator[StreamedKeyframe]:
@@ -69,7 +69,7 @@ def keyframe_stream(path: str | Path, translation: float, rotation_deg: float,
     yield from _follow(path, translation, rotation_deg, max_keyframes, scale, opts, clock, sleep)
 
 
-def _follow(path: Path, translation: float, rotation_deg: float, max_keyframes: int | None,
+def _follow(path: Path, translation: float, rotation_deg: float, max_keyframes: int,
             scale: float, opts: StreamOptions, clock, sleep) -> Iterator[StreamedKeyframe]:
     consumed, emitted = 0, 0
     last_pose = None
@@ -94,7 +94,7 @@ def _follow(path: Path, translation: float, rotation_deg: float, max_keyframes: 
                     last_pose = frame.cam_to_world
                     emitted += 1
                     yield StreamedKeyframe(capture, frame, i)
-                    if max_keyframes is not None and emitted >= max_keyframes:
+                    if max_keyframes and emitted >= max_keyframes:
                         return
             consumed, last_new = ready, clock()
         elif now - last_new >= opts.idle_timeout:

@@ -33,10 +33,25 @@ import numpy as np
 from ..capture import Capture, Frame, scale_intrinsics, validate_intrinsics, validate_pose
 from ..errors import CaptureError
 from .cache import capture_cache, float_depth_tiff
-from .colmap_model import (Camera, find_model_file, is_model, read_cameras, read_depth_map,
-                           read_images, read_points_summary)
-from .common import (HALF_PIXEL, check_size, image_size, listing, natural_key, pinhole,
-                     quat_wxyz_to_matrix, rigid)
+from .colmap_model import (
+    Camera,
+    find_model_file,
+    is_model,
+    read_cameras,
+    read_depth_map,
+    read_images,
+    read_points_summary,
+)
+from .common import (
+    HALF_PIXEL,
+    check_size,
+    image_size,
+    listing,
+    natural_key,
+    pinhole,
+    quat_wxyz_to_matrix,
+    rigid,
+)
 from .undistort import Distortion, Undistorter
 
 LOOKS_FOR = ("a COLMAP workspace: sparse/0/ or sparse/ (cameras, images, points3D .txt|.bin) with "

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from ..errors import CaptureError
-from ..gravity import capture_up, z_up_alignment
+from ..planes.kinds import capture_up, z_up_alignment
 
 
 def capture_json(path: str | Path) -> dict:

@@ -32,8 +32,18 @@ import numpy as np
 from ..capture import Capture, Frame, scale_intrinsics, validate_intrinsics, validate_pose
 from ..errors import CaptureError
 from .cache import capture_cache, exr_depth_tiffs, float_depth_tiff
-from .common import (GL_TO_CV, HALF_PIXEL, as_matrix, check_size, image_size, natural_key, number,
-                     pinhole, read_json, resolve_file)
+from .common import (
+    GL_TO_CV,
+    HALF_PIXEL,
+    as_matrix,
+    check_size,
+    image_size,
+    natural_key,
+    number,
+    pinhole,
+    read_json,
+    resolve_file,
+)
 from .undistort import Distortion, Undistorter
 
 LOOKS_FOR = "transforms.json (nerfstudio / instant-ngp), or that JSON file itself"

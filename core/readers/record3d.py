@@ -28,8 +28,16 @@ import numpy as np
 from ..capture import Capture, Frame, scale_intrinsics, validate_intrinsics, validate_pose
 from ..errors import CaptureError
 from .cache import capture_cache, exr_depth_tiffs, float_depth_tiff
-from .common import (GL_TO_CV, as_matrix, check_size, image_size, number, quat_wxyz_to_matrix,
-                     read_json, rigid)
+from .common import (
+    GL_TO_CV,
+    as_matrix,
+    check_size,
+    image_size,
+    number,
+    quat_wxyz_to_matrix,
+    read_json,
+    rigid,
+)
 
 LOOKS_FOR = "metadata.json with an rgbd/ folder (Record3D export)"
 

@@ -33,7 +33,7 @@ _VENV_PYTHON = REPO / ".venv" / ("Scripts/python.exe" if os.name == "nt" else "b
 if not os.environ.get("AIRPLANES_PYTHON") and _VENV_PYTHON.exists():
     os.environ["AIRPLANES_PYTHON"] = str(_VENV_PYTHON)
 if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))  # core.plyio, to write result folders the way the worker does
+    sys.path.insert(0, str(REPO))  # core.results.ply, to write result folders the way the worker does
 
 bpy = pytest.importorskip("bpy")
 
@@ -98,7 +98,7 @@ def _worker_python() -> str:
 def worker_python() -> str:
     """The interpreter with the worker's dependencies; skips when there is none yet."""
     if not (REPO / "core" / "reconstruct_cli.py").exists():
-        pytest.skip("the worker (core/reconstruct_cli.py) is not written yet")
+        pytest.skip("the worker (core/cli/reconstruct.py) is not written yet")
     probe = subprocess.run([_worker_python(), "-c", "import torch, skimage, cv2, scipy"],
                            capture_output=True, text=True)
     if probe.returncode != 0:
@@ -115,7 +115,7 @@ def write_result():
 def _write_result(folder: Path, planes: list[dict], vertices, faces, plane_id,
                  capture: str = "/captures/test-room") -> Path:
     """A result folder as the worker writes it: planar_mesh.ply + planes.json (real files)."""
-    from core.plyio import write_ply
+    from core.results.ply import write_ply
 
     folder.mkdir(parents=True, exist_ok=True)
     plane_id = np.asarray(plane_id, np.int32)

@@ -1,38 +1,84 @@
-"""The panel's Depth and Planar Threshold settings reach the worker's command line, and the
-worker's own parser accepts what the add-on sends."""
+"""Every parameter the panel exposes reaches the worker: the settings round-trip Blender ->
+the worker's argument list -> the worker's own parser -> the same configuration."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import bpy
 import pytest
 
 
-@pytest.mark.parametrize("method,depth,mask,threshold", [("airplanes", "mvs", "custom", 0.0),
-                                                         ("airplanes-fused", "sensor", "custom", 0.4),
-                                                         ("airplanes", "sensor", "auto", 0.4),
-                                                         ("geometry", "auto", "custom", 0.3)])
-def test_depth_and_planar_threshold_reach_the_worker(ext, tmp_path, method, depth, mask,
-                                                     threshold):
-    from core.reconstruct_cli import build_parser, config_from_args
+def _other_value(prop, current):
+    """A valid value of the Blender property ``prop`` other than ``current``."""
+    if prop.type == "ENUM":
+        return next(item.identifier for item in prop.enum_items if item.identifier != current)
+    if prop.type == "BOOLEAN":
+        return not current
+    if prop.type == "STRING":
+        return "/tmp/weights.pt"
+    if prop.type == "INT":
+        return min(current + 3, prop.hard_max)
+    high = min(prop.hard_max, current * 2 if current > 0 else 0.5)
+    return round(high if high != current else (prop.hard_min + current) / 2, 3)
 
+
+def _reset(settings, names):
+    for name in names:
+        settings.property_unset(name)
+
+
+def test_every_panel_parameter_round_trips_through_the_worker_command_line(ext, tmp_path):
+    from core.cli.reconstruct import parse_config
+    from core.config import ReconstructionConfig, config_fields
+
+    props = ext("airplanes_blender.properties")
+    worker = ext("airplanes_blender.worker")
     settings = bpy.context.scene.airplanes
-    assert settings.depth == "auto" and settings.planar_mask == "auto"
-    assert settings.planar_threshold == pytest.approx(0.25)
-    settings.method, settings.depth = method, depth
-    settings.planar_mask, settings.planar_threshold = mask, threshold
+    names = props.CONFIG_PROPERTIES
+    assert set(names) <= {f.name for f in config_fields()}
+    rna = settings.bl_rna.properties
     try:
-        worker = ext("airplanes_blender.worker")
-        argv = worker.reconstruct_command("/py", tmp_path / "cap", tmp_path / "out",
-                                          settings.params())
+        settings.method = "airplanes"  # online and the planar mask apply to AirPlanes only
+        settings.planar_mask = "custom"
+        for name in names:
+            if name == "method":
+                continue
+            setattr(settings, name, _other_value(rna[name], getattr(settings, name)))
+        config = settings.config()
+        argv = worker.reconstruct_command("/py", tmp_path / "cap", tmp_path / "out", config)
     finally:
-        for name in ("method", "depth", "planar_mask", "planar_threshold"):
-            settings.property_unset(name)
-    assert argv[argv.index("--depth") + 1] == depth
-    config = config_from_args(build_parser().parse_args(argv[4:]))
-    assert config.depth == depth
-    if method == "geometry" or mask == "auto":  # geometry: an AirPlanes-method option
-        assert "--planar-threshold" not in argv
-        assert config.planar_threshold is None
-    else:
-        assert config.planar_threshold == pytest.approx(threshold)
-        assert config.planar_mask_threshold() == pytest.approx(threshold)
+        _reset(settings, (*names, "planar_mask"))
+    default = ReconstructionConfig()
+    changed = {n for n in names if getattr(config, n) != getattr(default, n)}
+    assert changed == set(names) - {"method"}, "every exposed setting reached the config"
+    args, parsed = parse_config(argv[4:])
+    assert args.capture == str(tmp_path / "cap")
+    assert dataclasses.asdict(parsed) == dataclasses.asdict(config)
+
+
+@pytest.mark.parametrize("method,mask", [("airplanes", "auto"), ("geometry", "custom"),
+                                         ("airplanes-fused", "custom")])
+def test_planar_mask_and_online_follow_the_method(ext, tmp_path, method, mask):
+    settings = bpy.context.scene.airplanes
+    assert settings.planar_mask == "auto" and settings.planar_threshold == pytest.approx(0.25)
+    try:
+        settings.method, settings.planar_mask, settings.online = method, mask, True
+        settings.planar_threshold = 0.4
+        config = settings.config()
+    finally:
+        _reset(settings, ("method", "planar_mask", "online", "planar_threshold"))
+    assert config.online == (method == "airplanes")
+    assert config.planar_threshold == (None if mask == "auto" else pytest.approx(0.4))
+
+
+def test_default_panel_sends_no_options_and_floats_come_back_as_typed(ext, tmp_path):
+    settings = bpy.context.scene.airplanes
+    worker = ext("airplanes_blender.worker")
+    assert worker.reconstruct_command("/py", "c", "o", settings.config()) == [
+        "/py", "-m", "core", "reconstruct", "c", "--out", "o"]
+    try:
+        settings.voxel_size = 0.03  # single precision in Blender: 0.029999999329447746
+        assert settings.config().voxel_size == 0.03
+    finally:
+        settings.property_unset("voxel_size")

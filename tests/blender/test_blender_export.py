@@ -1,4 +1,4 @@
-"""Export: planes as JSON (``airplanes.export_planes``, read back with core.plane_export) and
+"""Export: planes as JSON (``airplanes.export_planes``, read back with core.polygons.export) and
 through Blender's own exporters; the File menu entries."""
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def test_file_menus_hold_the_import_and_export_entries(ext):
 
 
 def test_json_export_reads_back_in_world_coordinates(room_result, tmp_path):
-    from core.plane_export import read_planes_document
+    from core.polygons.export import read_planes_document
 
     planes = _import_room(room_result)
     floor, wall = planes["Floor"], planes["Wall"]
@@ -97,7 +97,7 @@ def test_export_needs_planes_in_the_scene(tmp_path):
 
 
 def test_one_mesh_import_exports_a_plane_per_material_slot(room_result, tmp_path):
-    from core.plane_export import read_planes_document
+    from core.polygons.export import read_planes_document
 
     _import_room(room_result)
     bpy.ops.airplanes.export_planes(filepath=str(tmp_path / "objects.json"))

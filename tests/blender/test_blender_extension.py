@@ -28,7 +28,7 @@ def test_zip_holds_the_extension_and_nothing_else(extension_zip):
     assert not top & {"tests", "tools", "docs", "dist", ".venv", ".venv-bpy42", ".git", ".ci",
                       "README.md", "requirements.txt", "pyproject.toml"}
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
-    assert "core/plyio.py" in names and "airplanes_blender/job_runner.py" in names
+    assert "core/results/ply.py" in names and "airplanes_blender/job_runner.py" in names
 
 
 def test_blender_validates_the_zip(extension_zip):

@@ -98,7 +98,7 @@ def test_malformed_result_leaves_the_scene_unchanged(room_result, counts, damage
     elif damage == "not_json":
         planes_json.write_text("{\"planes\": [")
     else:
-        from core.plyio import write_ply
+        from core.results.ply import write_ply
 
         write_ply(room_result / "planar_mesh.ply", np.zeros((3, 3)), np.array([[0, 1, 2]]))
     before = counts()
@@ -169,7 +169,7 @@ def test_z_up_alignment_stands_the_room_upright(room_result, counts):
 
 
 def test_embeddings_arrive_as_a_colour_attribute(room_result):
-    from core.plyio import read_ply, write_ply
+    from core.results.ply import read_ply, write_ply
 
     v, f, attrs = read_ply(room_result / "planar_mesh.ply")
     emb = np.stack([np.linspace(-1, 1, len(v)), np.zeros(len(v)), np.ones(len(v))], 1)

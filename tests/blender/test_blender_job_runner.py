@@ -155,8 +155,10 @@ def test_parse_line_accepts_only_protocol_objects(ext):
 
 def test_worker_command_is_an_argument_list(ext, tmp_path):
     worker = ext("airplanes_blender.worker")
-    params = worker.ReconstructParams(voxel_size=0.05, max_depth=2.5, max_keyframes=40)
-    argv = worker.reconstruct_command("/py", tmp_path / "cap ture", tmp_path / "out", params)
+    from core.config import ReconstructionConfig
+
+    config = ReconstructionConfig(voxel_size=0.05, max_depth=2.5, max_keyframes=40)
+    argv = worker.reconstruct_command("/py", tmp_path / "cap ture", tmp_path / "out", config)
     assert argv[:5] == ["/py", "-m", "core", "reconstruct", str(tmp_path / "cap ture")]
     assert argv[argv.index("--out") + 1] == str(tmp_path / "out")
     assert argv[argv.index("--voxel-size") + 1] == "0.05"

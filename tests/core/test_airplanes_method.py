@@ -5,17 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.airplanes_method import (
+from core.cues.normals import backproject
+from core.cues.oracle import OracleCues
+from core.cues.training_free import TrainingFreeCues
+from core.embeddings.airplanes import (
     AirplanesParams,
     compute_cues,
     fused_embedding_channels,
     training_samples,
     vertex_embeddings,
 )
-from core.cues.normals import backproject
-from core.cues.oracle import OracleCues
-from core.cues.training_free import TrainingFreeCues
-from core.embedding_mlp import MLPParams
+from core.embeddings.mlp import MLPParams
 from tests.box_room import PLANES, K, camera_path, render_depth
 
 POSTER = {"x": 4.0, "y": (1.0, 2.0), "z": (1.0, 1.8)}  # a poster on the wall x = 4

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from core.benchmark import cli
-from core.benchmark.methods import METHODS, Method, resolve
-from core.benchmark.splits import SPLITS, SceneSpec, default_cache, scene_dir, synth_command
+from lab.benchmark import cli
+from lab.benchmark.methods import METHODS, Method, resolve
+from lab.benchmark.splits import SPLITS, SceneSpec, default_cache, scene_dir, synth_command
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -39,8 +39,8 @@ def test_splits_are_fixed_disjoint_and_mix_presets():
     for split in (val, test):
         assert len({s.preset for s in split[:2]}) == 2  # a two-scene smoke run sees two kinds
         assert len({s.preset for s in split}) >= 4
-    if importlib.util.find_spec("core.synth.presets"):
-        from core.synth.presets import PRESETS
+    if importlib.util.find_spec("lab.synth.presets"):
+        from lab.synth.presets import PRESETS
 
         assert {s.preset for s in val + test} <= set(PRESETS)
 
@@ -52,7 +52,7 @@ def test_scene_cache_names_and_generator_command(tmp_path, monkeypatch):
     assert noisy.parent == tmp_path / "val" and noisy.name.startswith("1000-simple-noisy-f12-x")
     assert noisy != scene_dir(tmp_path, "val", spec, True, 12, ["--size", "320x240"])
     cmd = synth_command(tmp_path / "o", spec, True, 12, ["--size", "160x120"])
-    assert cmd[:4] == [sys.executable, "-m", "core", "synth"]
+    assert cmd[:4] == [sys.executable, "-m", "lab", "synth"]
     assert cmd[4:] == [str(tmp_path / "o"), "--seed", "1000", "--preset", "simple",
                        "--depth-noise", "--frames", "12", "--size", "160x120"]
     monkeypatch.setenv("AIRPLANES_CACHE", str(tmp_path / "c"))
@@ -64,7 +64,7 @@ def test_scene_cache_names_and_generator_command(tmp_path, monkeypatch):
 def test_a_scene_another_run_finished_meanwhile_is_kept(tmp_path, monkeypatch):
     """Two benchmark runs generating one scene at once: the later one must not replace the folder
     the earlier one's worker may already be reading."""
-    import core.benchmark.splits as splits
+    import lab.benchmark.splits as splits
 
     spec = SceneSpec(1000, "simple")
     final = scene_dir(tmp_path, "val", spec, False, None, [])
@@ -115,8 +115,6 @@ def test_bad_method_is_a_usage_error(capsys):
 
 
 def test_a_failed_worker_run_is_reported_not_raised(tmp_path):
-    if not (REPO / "core" / "reconstruct_cli.py").is_file():
-        pytest.skip("core/reconstruct_cli.py does not exist yet")
     out = tmp_path / "out"
     out.mkdir()
     (out / "report.json").write_text("{}")  # a stale result must not be taken for this run's
@@ -124,28 +122,10 @@ def test_a_failed_worker_run_is_reported_not_raised(tmp_path):
     assert not run["ok"] and "not found" in run["error"] and run["report"] is None
 
 
-def _pipeline_missing() -> str | None:
-    """Why the smoke run cannot run yet (the generator or the worker is still being written)."""
-    for path in ("core/reconstruct_cli.py", "core/synth/cli.py"):
-        if not (REPO / path).is_file():
-            return f"{path} does not exist yet"
-    for module in ("core.tsdf", "core.meshing", "core.grouping", "core.planarize"):
-        if importlib.util.find_spec(module) is None:
-            return f"the worker's stage module {module} does not exist yet"
-    r = subprocess.run([sys.executable, "-m", "core", "synth", "--help"], cwd=REPO,
-                       capture_output=True, text=True, timeout=60, check=False)
-    if r.returncode != 0:
-        return f"`python -m core synth --help` fails: {r.stderr.strip()[-300:]}"
-    return None
-
-
 @pytest.mark.slow
 def test_two_scene_smoke_run(tmp_path):
-    why = _pipeline_missing()
-    if why:
-        pytest.skip(why)
     out = tmp_path / "bench.json"
-    cmd = [sys.executable, "-m", "core", "benchmark", "--split", "val", "--scenes", "2",
+    cmd = [sys.executable, "-m", "lab", "benchmark", "--split", "val", "--scenes", "2",
            "--frames", "12", "--synth-args=--size 160x120 --renderer raster --gt-spacing 0.04",
            "--points", "50000", "--cache", str(tmp_path / "cache"),
            "--methods", "geometry,geometry-noisy,airplanes", "--json", str(out)]

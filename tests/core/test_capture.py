@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from core.capture import scale_intrinsics, validate_pose
+from core.depth.sensor import load_depth
 from core.errors import CaptureError
-from core.images import load_color, load_depth
+from core.imageio import load_color
 from core.keyframes import select_keyframes
 from core.readers import read_capture
 

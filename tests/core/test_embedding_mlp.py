@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from core.embedding_mlp import (
+from core.embeddings.mlp import (
     EmbeddingMLP,
     EmbeddingTrainer,
     HarmonicEncoding,

@@ -1,4 +1,4 @@
-"""Scoring 2-D plane segments against GT instance masks (core/evaluate/cues.py, evaluate-cues)."""
+"""Scoring 2-D plane segments against GT instance masks (lab/evaluate/cues.py, evaluate-cues)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.evaluate.cues import CueScores, add_frame
+from lab.evaluate.cues import CueScores, add_frame
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -63,7 +63,7 @@ def test_small_planes_and_sizes():
 @pytest.fixture(scope="module")
 def tiny_scene(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("cues") / "office"
-    cmd = [sys.executable, "-m", "core", "synth", str(out), "--seed", "3", "--preset", "office",
+    cmd = [sys.executable, "-m", "lab", "synth", str(out), "--seed", "3", "--preset", "office",
            "--frames", "6", "--size", "160x120", "--renderer", "raster", "--gt-spacing", "0.04"]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -71,7 +71,7 @@ def tiny_scene(tmp_path_factory) -> Path:
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "core", "evaluate-cues", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "lab", "evaluate-cues", *map(str, args)],
                           cwd=REPO, capture_output=True, text=True, timeout=600)
 
 

@@ -9,8 +9,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from core.capture import Capture, Frame
-from core.gravity import (capture_up, estimate_up, metric_scale, plane_kind, plane_kinds,
-                          room_heights, z_up_alignment)
+from core.planes.kinds import (
+    capture_up,
+    estimate_up,
+    metric_scale,
+    plane_kind,
+    plane_kinds,
+    room_heights,
+    z_up_alignment,
+)
 from tests.box_room import PLANES, camera_path
 
 

@@ -1,4 +1,4 @@
-"""Plane grouping (core/grouping.py) on analytic meshes: a box room with a table, posters, etc."""
+"""Plane grouping (core/planes/grouping.py) on analytic meshes: a box room with a table, posters, etc."""
 
 from __future__ import annotations
 
@@ -6,11 +6,21 @@ import numpy as np
 import pytest
 import torch
 
-from core.grouping import (GroupingParams, VertexSet, count_inliers, drop_small_planes,
-                           embedding_inliers, geometry_inliers, group_planes, merge_planes,
-                           propagate_labels, relabel_compact, sequential_ransac,
-                           split_connected_components)
-from core.planarize import fit_planes
+from core.planes.grouping import (
+    GroupingParams,
+    VertexSet,
+    count_inliers,
+    drop_small_planes,
+    embedding_inliers,
+    geometry_inliers,
+    group_planes,
+    merge_planes,
+    propagate_labels,
+    relabel_compact,
+    sequential_ransac,
+    split_connected_components,
+)
+from core.planes.planarize import fit_planes
 from tests.meshes import grid
 
 # ~4 cm grids. At exactly 4 cm the row of welded corner vertices along a 4 m edge (normals at 45

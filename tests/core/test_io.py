@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from core.output import ResultWriter
-from core.plyio import read_ply, write_ply
 from core.progress import Progress
+from core.results.ply import read_ply, write_ply
+from core.results.writer import ResultWriter
 
 
 def test_ply_round_trip(tmp_path):

@@ -1,4 +1,4 @@
-"""Mesh extraction (core/meshing.py) from TSDF volumes fused from analytic planes."""
+"""Mesh extraction (core/fusion/meshing.py) from TSDF volumes fused from analytic planes."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from core.errors import EmptyResultError
-from core.meshing import Mesh, extract_mesh, mesh_edges
-from core.tsdf import TSDFParams, TSDFVolume, fuse_tsdf
+from core.fusion.meshing import Mesh, extract_mesh, mesh_edges
+from core.fusion.tsdf import TSDFParams, TSDFVolume, fuse_tsdf
 from tests.core.test_tsdf import FLOOR, WALL, scene
 
 
@@ -121,7 +121,7 @@ def test_mesh_edges():
 
 
 def test_redkitchen_20_frames(redkitchen):
-    from core.images import depth_intrinsics, load_depth
+    from core.depth.sensor import depth_intrinsics, load_depth
     from core.readers import read_capture
 
     cap = read_capture(redkitchen)
@@ -144,7 +144,7 @@ def test_redkitchen_20_frames(redkitchen):
 
 
 def test_sample_features_matches_dense_trilinear(wall_floor):
-    from core.meshing import _trilinear
+    from core.fusion.meshing import _trilinear
 
     vol, _, _ = wall_floor
     rng = np.random.default_rng(0)

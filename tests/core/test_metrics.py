@@ -11,18 +11,18 @@ import cv2
 import numpy as np
 import pytest
 
-from core.evaluate.geometry import geometry_metrics, nearest_distances
-from core.evaluate.planar import planar_metrics
-from core.evaluate.sampling import face_plane_ids, sample_mesh, triangle_areas
-from core.evaluate.segmentation import (
+from core.results.ply import write_ply
+from lab.evaluate.geometry import geometry_metrics, nearest_distances
+from lab.evaluate.planar import planar_metrics
+from lab.evaluate.sampling import face_plane_ids, sample_mesh, triangle_areas
+from lab.evaluate.segmentation import (
     rand_index,
     segmentation_covering,
     segmentation_metrics,
     transfer_labels,
     variation_of_information,
 )
-from core.evaluate.visibility import visible_in_frames
-from core.plyio import write_ply
+from lab.evaluate.visibility import visible_in_frames
 from tests.meshes import grid as vertex_grid
 
 
@@ -96,7 +96,7 @@ def test_unlabelled_predicted_vertices_are_one_segment():
 
 
 def test_vertices_shared_by_two_gt_planes_are_found():
-    from core.evaluate.scene import shared_by_planes
+    from lab.evaluate.scene import shared_by_planes
 
     xyz = np.array([[0, 0, 0], [0, 0, 0.0005], [1, 0, 0], [1, 0, 0], [2, 0, 0], [2, 0, 0]], float)
     ids = np.array([0, 1, 0, 0, 2, -1])  # a 0/1 corner, a duplicate within plane 0, planar/-1
@@ -283,7 +283,7 @@ def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
     write_ply(pred / "planar_mesh.ply", v + 0.01, f, {"plane_id": pred_ids})
 
     out = tmp_path / "metrics.json"
-    r = subprocess.run([sys.executable, "-m", "core", "evaluate", str(pred), str(scene),
+    r = subprocess.run([sys.executable, "-m", "lab", "evaluate", str(pred), str(scene),
                         "--json", str(out), "--points", "50000"],
                        capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr
@@ -307,7 +307,7 @@ def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
 
 
 def test_evaluate_cli_reports_a_missing_result(tmp_path, box_room_capture):
-    r = subprocess.run([sys.executable, "-m", "core", "evaluate", str(tmp_path / "nope"),
+    r = subprocess.run([sys.executable, "-m", "lab", "evaluate", str(tmp_path / "nope"),
                         str(box_room_capture)], capture_output=True, text=True, timeout=60,
                        check=False)
     assert r.returncode == 1 and "not found" in r.stderr

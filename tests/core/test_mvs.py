@@ -1,4 +1,4 @@
-"""Multi-view stereo (core/mvs) on an analytic textured room corner with exact depth, and the
+"""Multi-view stereo (core/depth/mvs) on an analytic textured room corner with exact depth, and the
 worker's --depth and --planar-threshold options (real `python -m core reconstruct` runs)."""
 
 from __future__ import annotations
@@ -11,12 +11,12 @@ import cv2
 import numpy as np
 import pytest
 
+from core.depth.mvs.neighbours import select_sources
+from core.depth.mvs.params import MVSParams
+from core.depth.mvs.stereo import stereo_depths
+from core.depth.mvs.sweep import choose_chunk
 from core.errors import MemoryBudgetError
-from core.evaluate.depth import depth_metrics
-from core.mvs.neighbours import select_sources
-from core.mvs.params import MVSParams
-from core.mvs.stereo import stereo_depths
-from core.mvs.sweep import choose_chunk
+from lab.evaluate.depth import depth_metrics
 
 SIZE = (128, 96)
 K = np.array([[100.0, 0, 63.5], [0, 100.0, 47.5], [0, 0, 1]])

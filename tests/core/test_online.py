@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.fusion.tsdf import TSDFParams, TSDFVolume, grow_volume
 from core.online.meanshift import MeanShiftParams, mean_shift
 from core.online.tracking import correspondence, match_tracks
-from core.plyio import read_ply
-from core.tsdf import TSDFParams, TSDFVolume, grow_volume
+from core.results.ply import read_ply
 from tests.box_room import K, camera_path, render_depth
 
 OFFLINE_PLANE_KEYS = {"id", "normal", "offset", "centroid", "area", "vertex_count", "color", "kind"}
@@ -215,7 +215,7 @@ def test_online_needs_the_airplanes_method(repo_root, box_room_capture, tmp_path
 
 def test_reconstructor_gives_each_keyframe_its_index_and_grows_the_volume():
     from core.cues import make_provider
-    from core.embedding_mlp import MLPParams
+    from core.embeddings.mlp import MLPParams
     from core.online.reconstructor import OnlineReconstructor
 
     base, seen = make_provider("default"), []

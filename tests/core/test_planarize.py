@@ -1,11 +1,11 @@
-"""Plane fitting and planarization (core/planarize.py) on analytic meshes."""
+"""Plane fitting and planarization (core/planes/planarize.py) on analytic meshes."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from core.planarize import PlanarResult, fit_planes, group_median, planarize
+from core.planes.planarize import PlanarResult, fit_planes, group_median, planarize
 from tests.meshes import grid
 
 
@@ -132,7 +132,7 @@ def test_planarize_nothing_labelled():
 
 def test_planarize_after_grouping():
     """End to end on the corner: group_planes then planarize gives the two planes on their spots."""
-    from core.grouping import group_planes
+    from core.planes.grouping import group_planes
 
     verts, faces, normals, _ = corner_mesh()
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])

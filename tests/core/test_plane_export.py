@@ -1,4 +1,4 @@
-"""The planes JSON document (core/plane_export.py) and the headless ``python -m core polygons``
+"""The planes JSON document (core/polygons/export.py) and the headless ``python -m core polygons``
 command on a real worker result folder."""
 
 from __future__ import annotations
@@ -11,13 +11,13 @@ import sys
 import numpy as np
 import pytest
 
-from core.plane_export import (
+from core.polygons.export import (
     document_polygons,
     planes_document,
     read_planes_document,
     write_planes_document,
 )
-from core.plane_gaps import close_gaps
+from core.polygons.gaps import close_gaps
 from tests.core.test_plane_gaps import room_polygons, shared_stretch
 from tests.core.test_plane_polygons import box_room_planar
 
@@ -168,8 +168,8 @@ def test_polygons_command_names_a_missing_file(tmp_path, repo_root):
 
 def test_the_polygon_modules_need_numpy_only(repo_root):
     """They run inside Blender's own Python, which has numpy and nothing else."""
-    code = ("import sys, core.plane_polygons, core.plane_gaps, core.plane_export, "
-            "core.polygons_cli; "
+    code = ("import sys, core.polygons.outline, core.polygons.gaps, core.polygons.export, "
+            "core.cli.polygons; "
             "print(sorted(m for m in ('torch', 'scipy', 'cv2', 'skimage') if m in sys.modules))")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, cwd=repo_root, check=True)

@@ -1,4 +1,4 @@
-"""Gap closing (core/plane_gaps.py) on the box room's polygons from the real stages, and on
+"""Gap closing (core/polygons/gaps.py) on the box room's polygons from the real stages, and on
 hand-made polygons for the rules about which vertices move."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import functools
 import numpy as np
 import pytest
 
-from core.loop_geometry import loops_are_simple
-from core.plane_gaps import close_gaps, plane_intersection
-from core.plane_polygons import PlanePolygon
+from core.polygons.gaps import close_gaps, plane_intersection
+from core.polygons.loops import loops_are_simple
+from core.polygons.outline import PlanePolygon
 from tests.box_room import PLANES
 from tests.core.test_plane_polygons import box_room_planar, polygons_of
 

@@ -1,4 +1,4 @@
-"""Plane polygons (core/plane_polygons.py) on planes fused, meshed and planarized by the real
+"""Plane polygons (core/polygons/outline.py) on planes fused, meshed and planarized by the real
 stages: the box room (tests/box_room.py), a wall with a window and an L-shaped floor."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ import functools
 import numpy as np
 import pytest
 
-from core.loop_geometry import loops_are_simple, point_in_loop, signed_area
-from core.meshing import extract_mesh
-from core.planarize import planarize
-from core.plane_polygons import PlanePolygon, fit_plane, mesh_polygons, plane_basis
-from core.tsdf import TSDFParams, fuse_tsdf
+from core.fusion.meshing import extract_mesh
+from core.fusion.tsdf import TSDFParams, fuse_tsdf
+from core.planes.planarize import planarize
+from core.polygons.loops import loops_are_simple, point_in_loop, signed_area
+from core.polygons.outline import PlanePolygon, fit_plane, mesh_polygons, plane_basis
 from tests.box_room import PLANES, TABLE_MAX, TABLE_MIN, K, camera_path, look_at, render_depth
 from tests.meshes import grid
 

@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from core.depth.sensor import load_depth
 from core.errors import CaptureError
-from core.images import load_color, load_depth
+from core.imageio import load_color
 from core.readers import read_capture
 
 SIZE = (320, 240)

@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from core.gravity import z_up_alignment
+from core.planes.kinds import z_up_alignment
 
 REPO = Path(__file__).resolve().parents[2]
 K = np.array([[500.0, 0.0, 300.2], [0.0, 450.0, 190.7], [0.0, 0.0, 1.0]])

@@ -1,4 +1,4 @@
-"""``python -m core speed`` end to end on a tiny synthetic capture (real worker subprocesses, real
+"""``python -m lab speed`` end to end on a tiny synthetic capture (real worker subprocesses, real
 files), the Open3D peer when an interpreter with open3d is found, and the cue threads' results.
 No timing assertions: only that the command runs and writes well-formed results."""
 
@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import pytest
 
-from core.speed.inputs import evenly_spaced, load_frames
-from core.speed.peer import Open3DPeer
+from lab.speed.inputs import evenly_spaced, load_frames
+from lab.speed.peer import Open3DPeer
 
 REPO = Path(__file__).resolve().parents[2]
 PEER_CANDIDATES = [os.environ.get("AIRPLANES_PEER_PYTHON", ""),
@@ -26,14 +26,14 @@ PEER_CANDIDATES = [os.environ.get("AIRPLANES_PEER_PYTHON", ""),
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("speed") / "scene"
-    cmd = [sys.executable, "-m", "core", "synth", str(out), "--seed", "5", "--frames", "10",
+    cmd = [sys.executable, "-m", "lab", "synth", str(out), "--seed", "5", "--frames", "10",
            "--size", "80x60", "--renderer", "raster"]
     subprocess.run(cmd, cwd=REPO, check=True, capture_output=True)
     return out
 
 
 def run_speed(scene: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "core", "speed", "--capture", str(scene), "--gt-scenes",
+    cmd = [sys.executable, "-m", "lab", "speed", "--capture", str(scene), "--gt-scenes",
            str(scene), "--sizes", "3,6", "--voxels", "0.08", "--repeats", "1",
            "--mlp-iterations", "3", "--offline-keyframes", "4", "--out", str(out), *extra]
     return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
@@ -111,8 +111,8 @@ def test_evenly_spaced():
 
 
 def test_cue_threads_give_the_same_cues(scene):
-    from core.airplanes_method import AirplanesParams, compute_cues
     from core.cues import make_provider
+    from core.embeddings.airplanes import AirplanesParams, compute_cues
 
     frames = load_frames(scene)
     d = frames.depth

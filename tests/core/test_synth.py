@@ -16,17 +16,17 @@ import numpy as np
 import pytest
 
 from core.capture import validate_pose
-from core.plyio import read_ply
 from core.readers import read_capture
-from core.synth import builders as B
-from core.synth.camera import free_space, look_rotation
-from core.synth.cli import main as synth_main
-from core.synth.generate import build, generate_scene
-from core.synth.gt import Visibility, planes_table
-from core.synth.noise import apply_sensor_noise, sigma
-from core.synth.presets import PRESETS, build_scene
-from core.synth.raycast import Geometry, cast
-from core.synth.tessellate import gt_mesh
+from core.results.ply import read_ply
+from lab.synth import builders as B
+from lab.synth.camera import free_space, look_rotation
+from lab.synth.cli import main as synth_main
+from lab.synth.generate import build, generate_scene
+from lab.synth.gt import Visibility, planes_table
+from lab.synth.noise import apply_sensor_noise, sigma
+from lab.synth.presets import PRESETS, build_scene
+from lab.synth.raycast import Geometry, cast
+from lab.synth.tessellate import gt_mesh
 
 REPO = Path(__file__).resolve().parents[2]
 SMALL = (64, 48)
@@ -286,7 +286,7 @@ def test_same_seed_gives_identical_files(tmp_path):
 
 
 def test_failed_run_leaves_nothing(tmp_path, monkeypatch):
-    import core.synth.generate as G
+    import lab.synth.generate as G
 
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")
@@ -331,8 +331,8 @@ def test_core_never_imports_bpy():
 def test_cycles_edges_match_the_ray_cast_masks_and_repeat(tmp_path):
     """Emissive poster and sphere on dark walls, an off-centre principal point and a rolled camera:
     the rendered shapes must sit where the ray caster puts them, within a pixel."""
-    from core.synth.render import render_cycles
-    from core.synth.textures import srgb_to_linear
+    from lab.synth.render import render_cycles
+    from lab.synth.textures import srgb_to_linear
 
     scene, _, poster = _box_room(wall_mat_color=(0.03, 0.03, 0.03))
     W, H = SMALL

@@ -1,4 +1,4 @@
-"""TSDF fusion (core/tsdf.py) on analytic depth of planes, against a naive dense reference."""
+"""TSDF fusion (core/fusion/tsdf.py) on analytic depth of planes, against a naive dense reference."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from core.errors import EmptyResultError, MemoryBudgetError
-from core.tsdf import (
+from core.fusion.tsdf import (
     TSDFParams,
     TSDFVolume,
     default_memory_budget,

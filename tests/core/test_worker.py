@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from core.plyio import read_ply
+from core.results.ply import read_ply
 from tests.box_room import PLANES
 
 
@@ -86,15 +86,14 @@ def test_planar_mask_threshold_auto(cues, given, used):
 
 
 def test_embedding_grouping_options_reach_ransac():
-    from core.pipeline import grouping_params
-    from core.reconstruct_cli import build_parser, config_from_args
+    from core.cli.reconstruct import parse_config
 
-    paper = config_from_args(build_parser().parse_args(
-        ["capture", "--out", "o", "--embedding-radius", "0.5", "--embedding-normal-threshold", "0"]))
-    params = grouping_params(paper)
-    assert (params.embedding_threshold, params.embedding_normal_threshold) == (0.5, 0.0)
-    default = grouping_params(config_from_args(build_parser().parse_args(["capture", "--out", "o"])))
-    assert (default.embedding_threshold, default.embedding_normal_threshold) == (0.7, 0.6)
+    _, paper = parse_config(["capture", "--out", "o", "--embedding-radius", "0.5",
+                             "--embedding-normal-threshold", "0"])
+    params = paper.grouping_params()
+    assert (params.embedding_radius, params.embedding_normal_threshold) == (0.5, 0.0)
+    default = parse_config(["capture", "--out", "o"])[1].grouping_params()
+    assert (default.embedding_radius, default.embedding_normal_threshold) == (0.7, 0.6)
 
 
 def test_finds_the_box_room_planes(box_room_result):

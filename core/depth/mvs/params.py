@@ -1,0 +1,47 @@
+"""Parameters of the multi-view stereo (core/depth/mvs), with the paper's sweep as defaults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DEFAULT_DEPTH_RANGE = (0.25, 5.0)  # metres, NOTES.md step 1
+
+
+@dataclass
+class MVSParams:
+    n_bins: int = 64  # inverse-depth hypotheses
+    min_depth: float = DEFAULT_DEPTH_RANGE[0]
+    max_depth: float = DEFAULT_DEPTH_RANGE[1]
+    fine_bins: int = 9  # refinement sweep: per-pixel hypotheses over +-1 bin (0: none)
+    n_sources: int = 6  # source views per keyframe (4-8; the paper's tuples are 1 + 7)
+    target_baseline: float = 0.15  # metres; smaller and larger baselines score lower
+    angle_scale_deg: float = 15.0  # sources turned by this much from the keyframe score 0.61x
+    min_baseline: float = 0.02  # metres; closer frames are not used as sources
+    min_overlap: float = 0.5  # fraction of the keyframe's frustum a source must see
+    ncc_radius: int = 4  # matching window (2r+1)^2 (4 better than 3 on val)
+    guide_radius: int = 9  # guided-filter aggregation window (9 better than 6 on val)
+    guide_eps: float = 1e-3  # guided-filter regulariser on grey variance (images in [0, 1])
+    # Photometric confidence: aggregated 1-NCC at the minimum, margin to the best cost outside
+    # +-2 bins, and the reference window's grey standard deviation.
+    max_cost: float = 0.9
+    min_margin: float = 0.05
+    min_texture: float = 0.004  # one 8-bit grey level
+    # Geometric consistency with neighbouring keyframes' depth maps.
+    consistency_views: int = 4
+    consistency_min: int = 1  # keyframes that must agree
+    consistency_pixels: float = 1.5  # reprojection error, pixels
+    consistency_rel_depth: float = 0.02  # relative depth difference
+    memory_budget_bytes: int | None = None  # None: core.runtime.default_memory_budget()
+    # torch threads during the sweep on the CPU (None: unchanged). One thread was faster than two
+    # on the shared 2-core machine (1.4-1.6 s vs 2.2 s per 256x192 keyframe at load ~6).
+    cpu_threads: int | None = 1
+
+    def check(self) -> "MVSParams":
+        if not 0 < self.min_depth < self.max_depth:
+            raise ValueError("MVS depth range must be 0 < min < max, got "
+                             f"{self.min_depth}-{self.max_depth}")
+        if self.n_bins < 3:
+            raise ValueError(f"MVS needs at least 3 depth bins, got {self.n_bins}")
+        if self.n_sources < 1:
+            raise ValueError(f"MVS needs at least one source view, got {self.n_sources}")
+        return self

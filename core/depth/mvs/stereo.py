@@ -1,0 +1,155 @@
+"""Multi-view stereo over a capture's keyframes: sweep, aggregate, refine, check consistency."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+
+from ...errors import MemoryBudgetError
+from ...runtime import torch_threads
+from .consistency import consistent_views
+from .filters import guided_filter
+from .neighbours import select_sources
+from .params import MVSParams
+from .refine import fine_hypotheses, subbin_minimum, winner_take_all
+from .sweep import choose_chunk, cost_volume, inverse_depth_bins
+
+ProgressFn = Callable[[float, str], None]
+
+
+@dataclass
+class StereoResult:
+    depths: np.ndarray  # (R, H, W) float32 metres, 0 where masked: what fusion gets
+    raw: np.ndarray  # (R, H, W) float32 winner-take-all depth before any mask
+    confident: np.ndarray  # (R, H, W) bool, photometric confidence alone
+    mask: np.ndarray  # (R, H, W) bool, photometric and geometric: depths > 0 exactly here
+    sources: list[np.ndarray]  # per keyframe, the frame indices it was matched against
+    seconds: dict = field(default_factory=dict)
+
+
+def to_grey(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) float32 luma in [0, 1] of an RGB image (float [0, 1] or uint8)."""
+    rgb = np.asarray(rgb, np.float32)
+    if rgb.max(initial=0) > 1.0:
+        rgb = rgb / 255.0
+    return (rgb @ np.array([0.299, 0.587, 0.114], np.float32)).astype(np.float32)
+
+
+def check_memory(n_images: int, n_refs: int, size: tuple[int, int], params: MVSParams,
+                 budget: int) -> int:
+    """Depth bins per chunk that keep the images, the results and one sweep under ``budget``."""
+    w, h = size
+    held = 4 * h * w * n_images + 10 * h * w * n_refs  # grey images; depth, raw, two masks
+    if held >= budget:
+        raise MemoryBudgetError(
+            f"multi-view stereo holds {n_images} images and {n_refs} depth maps of {w}x{h} "
+            f"({held / 2**30:.2f} GiB), over the {budget / 2**30:.2f} GiB budget; lower "
+            "--mvs-width or --max-keyframes")
+    return choose_chunk(h, w, params, budget - held)
+
+
+def sweep_keyframe(ref: int, srcs: np.ndarray, images: Mapping[int, np.ndarray], Ks: np.ndarray,
+                   poses: np.ndarray, params: MVSParams, chunk: int, dev: torch.device):
+    """:class:`~core.depth.mvs.refine.DepthEstimate` of frame ``ref`` against frames ``srcs``: the
+    sweep over all bins, then (``params.fine_bins`` > 0) a second sweep of per-pixel hypotheses
+    within +-1 bin of the first estimate, whose parabola gives the depth."""
+    t = lambda a, dt=torch.float64: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)
+    grey = t(images[ref], torch.float32)
+    rel = np.linalg.inv(poses[srcs]) @ poses[ref]
+    inv_bins = t(inverse_depth_bins(params), torch.float32)
+    aggregate = lambda c: guided_filter(c, grey, params.guide_radius, params.guide_eps)
+    args = (grey, t(np.stack([images[s] for s in srcs]), torch.float32), t(Ks[ref]), t(Ks[srcs]),
+            t(rel))
+    cost = cost_volume(*args, inv_bins[:, None], params.ncc_radius, chunk, aggregate)
+    est = winner_take_all(cost, inv_bins, grey, params)
+    del cost
+    if params.fine_bins >= 3:
+        coarse_step = float(inv_bins[1] - inv_bins[0])
+        hyp, step = fine_hypotheses(est.depth, coarse_step, params.fine_bins)
+        cost = cost_volume(*args, hyp, params.ncc_radius, chunk, aggregate)
+        _, _, inv, _ = subbin_minimum(cost, hyp[0].reshape(est.depth.shape), step)
+        est.depth = 1.0 / inv.clamp_min(1.0 / params.max_depth)
+    return est
+
+
+def stereo_depths(grey: Callable[[int], np.ndarray], Ks: np.ndarray, poses: np.ndarray,
+                  size: tuple[int, int], refs, params: MVSParams | None = None,
+                  device: str | None = None, progress: ProgressFn | None = None,
+                  names: list[str] | None = None) -> StereoResult:
+    """Depth of frames ``refs`` (indices into the F frames) at ``size`` (w, h).
+
+    ``grey(i)`` loads frame i as (h, w) float32 in [0, 1]; ``Ks`` (F, 3, 3) are the intrinsics
+    at ``size``, ``poses`` (F, 4, 4) camera-to-world. Sources are chosen among all F frames; only
+    the keyframes and their sources are loaded, after the memory estimate. A keyframe with no
+    usable source gets no depth; one with no neighbouring keyframe keeps its photometric mask.
+    """
+    p = (params or MVSParams()).check()
+    dev = torch.device(device or "cpu")
+    refs = np.asarray(refs, int)
+    names = names or [str(r) for r in refs]
+    w, h = size
+    sources = select_sources(refs, Ks, poses, size, p)
+    needed = sorted(set(refs.tolist()).union(*[s.tolist() for s in sources]))
+    budget = p.memory_budget_bytes
+    if budget is None:
+        from ...runtime import default_memory_budget
+
+        budget = default_memory_budget()
+    chunk = check_memory(len(needed), len(refs), size, p, budget)
+    t_load = time.perf_counter()
+    images = {i: grey(i) for i in needed}
+    t_load = time.perf_counter() - t_load
+    with torch_threads(p.cpu_threads, dev):
+        result = _stereo(images, Ks, poses, size, refs, sources, p, chunk, dev, progress, names)
+    result.seconds.update(load_images=t_load, images=len(images))
+    return result
+
+
+def _stereo(images, Ks, poses, size, refs, sources, p: MVSParams, chunk: int, dev, progress,
+            names) -> StereoResult:
+    w, h = size
+    R = len(refs)
+    raw = np.zeros((R, h, w), np.float32)
+    confident = np.zeros((R, h, w), bool)
+    t0, c0 = time.perf_counter(), time.process_time()
+    for i, (ref, srcs) in enumerate(zip(refs, sources)):  # one keyframe's sweep per step
+        if len(srcs):
+            est = sweep_keyframe(ref, srcs, images, Ks, poses, p, chunk, dev)
+            raw[i], confident[i] = est.depth.cpu().numpy(), est.confident.cpu().numpy()
+        if progress is not None:
+            progress(0.9 * (i + 1) / R, f"multi-view stereo {i + 1}/{R} ({names[i]})")
+    t1 = time.perf_counter()
+    mask = geometric_mask(np.where(confident, raw, 0), Ks[refs], poses[refs], size, p, dev)
+    mask &= confident
+    t2, c2 = time.perf_counter(), time.process_time()
+    if progress is not None:
+        progress(1.0, "multi-view stereo done")
+    return StereoResult(np.where(mask, raw, 0).astype(np.float32), raw, confident, mask, sources,
+                        {"sweep": t1 - t0, "consistency": t2 - t1,
+                         "sweep_per_keyframe": (t1 - t0) / max(R, 1),
+                         # CPU seconds of this process: less disturbed by other jobs than wall time
+                         "cpu_per_keyframe": (c2 - c0) / max(R, 1),
+                         "per_keyframe": (t2 - t0) / max(R, 1), "size": [w, h],
+                         "kept_fraction": float(mask.mean()) if mask.size else 0.0})
+
+
+def geometric_mask(depths: np.ndarray, Ks: np.ndarray, poses: np.ndarray, size: tuple[int, int],
+                   params: MVSParams, dev: torch.device) -> np.ndarray:
+    """(R, H, W) bool: depth confirmed by at least ``consistency_min`` neighbouring keyframes."""
+    R = len(depths)
+    near = select_sources(np.arange(R), Ks, poses, size,
+                          replace(params, n_sources=params.consistency_views, min_baseline=0.0))
+    t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64, device=dev)
+    out = depths > 0
+    for i, nb in enumerate(near):  # one keyframe per step, vectorised over its neighbours
+        if len(nb) == 0:
+            continue
+        count = consistent_views(t(depths[i]), t(Ks[i]), t(poses[i]), t(depths[nb]), t(Ks[nb]),
+                                 t(poses[nb]), params.consistency_pixels,
+                                 params.consistency_rel_depth)
+        out[i] &= count.cpu().numpy() >= min(params.consistency_min, len(nb))
+    return out

@@ -1,0 +1,52 @@
+"""The capture's own depth images, and colour brought into the depth camera's pixels."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ..capture import Capture, Frame, scale_intrinsics
+from ..errors import CaptureError
+from ..imageio import read_image
+
+
+def load_depth(capture: Capture, frame: Frame, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Depth in metres as float32 (h, w), 0 where invalid, resized (nearest) to ``size`` (w, h)."""
+    if frame.depth_path is None:
+        raise CaptureError(f"frame {frame.name} has no depth image")
+    raw = read_image(frame.depth_path, cv2.IMREAD_UNCHANGED, "depth image")
+    if raw.ndim != 2:
+        raise CaptureError(f"{frame.depth_path}: depth must be a single-channel image, got {raw.shape}")
+    valid = np.ones(raw.shape, dtype=bool)
+    for bad in capture.depth_invalid:
+        valid &= raw != bad
+    depth = np.where(valid, raw.astype(np.float32) * np.float32(capture.depth_scale), np.float32(0))
+    depth[~np.isfinite(depth)] = 0
+    if size is not None and tuple(size) != depth.shape[::-1]:
+        depth = cv2.resize(depth, tuple(size), interpolation=cv2.INTER_NEAREST)
+    return depth
+
+
+def depth_intrinsics(frame: Frame, size: tuple[int, int]) -> np.ndarray:
+    """Intrinsics of the depth image of ``frame`` resized to ``size`` (w, h)."""
+    K = frame.depth_K if frame.depth_K is not None else frame.K
+    src = frame.depth_size if frame.depth_size is not None else frame.color_size
+    return scale_intrinsics(K, src, size)
+
+
+def load_color_for_depth(frame: Frame, size: tuple[int, int]) -> np.ndarray:
+    """Colour as uint8 RGB (h, w, 3) warped into the depth camera's pixels at ``size`` (w, h).
+
+    Colour and depth cameras share a centre in the formats read here (ScanNet exports and
+    7-Scenes register them that way), so the warp is the homography K_depth K_color^-1; where
+    the two intrinsics are equal it is a plain resize.
+    """
+    bgr = read_image(frame.color_path, cv2.IMREAD_COLOR)
+    if tuple(size) != bgr.shape[1::-1]:
+        bgr = cv2.resize(bgr, tuple(size), interpolation=cv2.INTER_AREA)
+    K_color = scale_intrinsics(frame.K, frame.color_size, size)
+    H = depth_intrinsics(frame, size) @ np.linalg.inv(K_color)
+    if not np.allclose(H, np.eye(3), atol=1e-4):
+        bgr = cv2.warpPerspective(bgr, H, tuple(size), flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_REPLICATE)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

@@ -1,0 +1,444 @@
+"""The per-scene embedding MLP that distils per-pixel plane cues into 3-D embeddings (NOTES.md step 3).
+
+Model (the paper's): ``phi(p) = MLP(gamma(p))`` with ``gamma`` the harmonic encoding of the world
+point ``p``: ``sin`` and ``cos`` of ``p * omega_0 * 2^k`` for ``k = 0..23``, ``omega_0 = 0.1``
+(3 x 24 x 2 = 144 dims), then Linear(144,128)-ReLU-Linear(128,128)-ReLU-Linear(128,3). Adam, lr 0.01.
+(The top frequencies, ``0.1 * 2^23`` rad/m, are far above anything float32 world coordinates
+resolve; they act as fixed pseudo-random features, as in the reference. Kept for fidelity.)
+
+Loss (:func:`push_pull_loss`): for pixel pairs ``(i, j)`` of the *same* keyframe, ``i != j``, a pair
+is *pull* if ``||x_i - x_j|| < t_e = 0.9`` (per-pixel cue embeddings) and ``n_i . n_j > t_n = 0.8``
+(camera-frame normals), else *push*; loss = mean over pull pairs of ``||e_i - e_j||`` + mean over
+push pairs of ``relu(t_p - ||e_i - e_j||)``, ``t_p = 1.0``, the means over all pairs of all frames
+of the iteration. Pixels: 400 drawn uniformly at random per frame per iteration among the frame's
+pixels with depth in (0, 3 m] and a normal.
+
+Batching: the pixels of all frames of one iteration go through the MLP in one forward pass
+``(F*400, 144)``; pair masks and distances are ``(F, 400, 400)`` tensors (``torch.cdist`` on the
+cue embeddings, ``bmm`` on the normals, a Gram-matrix distance on the predictions). There is no
+Python loop over frames or pairs inside an iteration.
+
+Schedules
+---------
+**Online** (:class:`EmbeddingTrainer` ``add_keyframe`` / ``step``; :func:`fit_online`), the paper's:
+one keyframe added to the buffer every 10 iterations (10 iterations per keyframe); the frames of an
+iteration are all buffered frames while the buffer has fewer than 50, else the 10 most recent plus
+40 drawn at random (without replacement) from the older ones. A 60-keyframe scene is 600
+iterations over ~17,600 frame draws (7.1 M pixel evaluations).
+
+**Offline** (:func:`fit_offline`, what the offline pipeline uses): every keyframe is in the buffer
+from the start; each of ``offline_iterations`` iterations draws ``offline_frames`` keyframes at
+random without replacement (all of them when there are fewer), 400 pixels each, same loss, same
+optimiser. Defaults: 100 iterations x 16 frames = 1,600 frame draws (0.64 M pixel evaluations),
+~11x fewer than online for 60 keyframes. Why: the literal schedule costs about a minute per
+60-keyframe scene on 2 CPU cores, and its late iterations spend most draws on frames fitted long
+before; with every frame available from the start a few frames per step cover the scene.
+
+What it costs, measured on the box room (tests/box_room.py, 60 keyframes, oracle cues, a poster
+and a door coplanar with their walls; RANSAC-like score per GT plane: recall = share of the plane's
+points within 0.5 of its median embedding and 0.1 m of its plane, contamination = share of other
+planes' points among those; evaluated on points jittered by 1 cm, not the training pixels):
+offline 60x16: recall 0.89-0.96, contamination 0.05-0.14 (3 seeds); 100-120x16: recall 0.90-0.96;
+300x16: 0.875; online (600 iterations): recall 0.70, worst plane 0.21, 80 s CPU. So the short
+offline schedule is not worse than the literal one here, and ~15x cheaper. Known weakness of both,
+with the paper's loss: a *coplanar* region that few pixel pairs cover (the poster: ~7% of 4 of 12
+frames, or a third of 60) is pushed off its wall only slowly -- the push term is averaged over all
+push pairs, most of them satisfied early, so its weight shrinks; on 60 keyframes it separated
+after ~300 iterations x 16 frames, not after 100. ``push_mean="violating"`` (average over the push
+pairs still closer than ``t_p``) separates it in 100 iterations but inflates the embedding scale
+and destroys within-plane compactness (recall 0.23-0.27 at r_e = 0.5), so it is not the default.
+
+On a synthetic room (``python -m lab synth --seed 3 --frames 60 --size 256x192 --renderer raster
+--depth-noise``; the same score on 30k visible GT-mesh vertices of 19 planes, 2 seeds each):
+training-free cues, offline 100x16: recall 0.83, contamination 0.25 (online 600 iterations: 0.68 /
+0.30); oracle cues, 100x16: 0.82-0.85 / 0.24-0.27, 300x16: 0.85-0.86 / 0.16-0.17, 300x6:
+0.86-0.89 / 0.15-0.17 (~1.4x the CPU of 100x16); training-free cues 300x6: 0.77-0.85 /
+0.22-0.28. Oracle cues do not beat the training-free ones at 100 iterations: the MLP, not the
+2-D cues, limits separation at this budget. Tune ``offline_iterations`` / ``offline_frames``
+on the benchmark's ``val`` split with the real grouping.
+
+CPU cost per iteration (16 frames x 400 pixels, 1 thread, CPU time on the shared dev machine):
+pair masks ~10 ms, MLP forward+backward ~17 ms, loss ~17 ms (75 ms with plain autograd).
+Threads: the ops are small (~2.5 M elements), so torch's intra-op threads synchronise every few
+milliseconds, and when other jobs share the 2 cores two threads wait on each other: 100
+iterations x 16 frames of 40 RedKitchen keyframes took 44 s with 2 threads against 10-18 s with
+one at load average 6-7, and a whole reconstruction's MLP went from 4 s to 16-28 s when other
+work started. On a quiet machine 2 threads are faster (2.7 s against 4.7 s). The default is one
+thread (``num_threads=1``): a bounded cost on a shared machine, and one thread count, so the same
+weights, wherever it runs. (A second Python thread that builds the next iteration's pair masks
+while the current one trains gave the same weights but was 20% slower at load 6: not kept.)
+
+Memory: each keyframe keeps at most ``pool_per_frame`` (default 16,384) of its valid pixels, drawn
+at random once (seeded), in one flat buffer with per-frame offsets.
+
+Determinism: the model is initialised from ``torch.manual_seed(seed)`` inside
+``torch.random.fork_rng`` (the global RNG is left alone); all sampling uses one CPU
+``torch.Generator`` seeded with ``seed``. Same inputs + same seed + same thread count -> same
+weights.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..runtime import torch_threads
+
+
+@dataclass
+class MLPParams:
+    # Model (paper).
+    n_frequencies: int = 24
+    omega0: float = 0.1
+    hidden: int = 128
+    out_dim: int = 3
+    lr: float = 0.01
+    # Loss and sampling (paper).
+    t_e: float = 0.9
+    t_n: float = 0.8
+    t_p: float = 1.0
+    push_mean: str = "all"  # "all": the paper's mean over push pairs; "violating": see push_pull_loss
+    pixels_per_frame: int = 400
+    max_depth: float = 3.0
+    # Online schedule (paper).
+    iterations_per_keyframe: int = 10
+    all_frames_below: int = 50
+    recent_frames: int = 10
+    older_frames: int = 40
+    # Offline schedule (ours, see the module docstring).
+    offline_iterations: int = 100
+    offline_frames: int = 16
+    # Engineering.
+    pool_per_frame: int | None = 16384
+    embed_chunk: int = 65536
+    num_threads: int | None = 1  # torch intra-op threads while fitting (None: torch's setting)
+    seed: int = 0
+    device: str = "cpu"
+
+
+class HarmonicEncoding(nn.Module):
+    """``[sin(p * f_k), cos(p * f_k)]`` with ``f_k = omega0 * 2^k``, ``k < n``: (..., 3) -> (..., 6n)."""
+
+    def __init__(self, n_frequencies: int = 24, omega0: float = 0.1):
+        super().__init__()
+        self.register_buffer("frequencies", omega0 * 2.0 ** torch.arange(n_frequencies, dtype=torch.float32),
+                             persistent=False)
+
+    @property
+    def out_dim(self) -> int:
+        return 6 * int(self.frequencies.numel())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = (x[..., None] * self.frequencies).flatten(-2)
+        return torch.cat([z.sin(), z.cos()], dim=-1)
+
+
+class EmbeddingMLP(nn.Module):
+    """``phi(p)``: harmonic encoding -> Linear-ReLU-Linear-ReLU-Linear (144 -> 128 -> 128 -> 3)."""
+
+    def __init__(self, params: MLPParams | None = None):
+        super().__init__()
+        p = params or MLPParams()
+        self.encoding = HarmonicEncoding(p.n_frequencies, p.omega0)
+        self.net = nn.Sequential(
+            nn.Linear(self.encoding.out_dim, p.hidden), nn.ReLU(),
+            nn.Linear(p.hidden, p.hidden), nn.ReLU(),
+            nn.Linear(p.hidden, p.out_dim))
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        return self.net(self.encoding(points))
+
+
+def pair_masks(x: torch.Tensor, n: torch.Tensor, t_e: float = 0.9, t_n: float = 0.8):
+    """(F, P, P) float32 0/1 pull and push masks of the pixel pairs of each frame.
+
+    ``x`` (F, P, D) cue embeddings, ``n`` (F, P, 3) camera-frame normals. Pull: ``||x_i - x_j|| <
+    t_e`` and ``n_i . n_j > t_n``; push: every other pair; the diagonal (``i == j``) is neither.
+    """
+    pull = (torch.cdist(x, x) < t_e).logical_and_(torch.bmm(n, n.transpose(1, 2)) > t_n).to(torch.float32)
+    pull.diagonal(dim1=1, dim2=2).zero_()
+    push = torch.sub(1.0, pull)
+    push.diagonal(dim1=1, dim2=2).zero_()
+    return pull, push
+
+
+class _PushPull(torch.autograd.Function):
+    """The push/pull loss with its gradient computed analytically in the forward pass.
+
+    With ``d_ij = ||e_i - e_j||`` and ``g_ij = dL/dd_ij = a pull_ij - b push_ij [d_ij < t_p]``
+    (``a``, ``b`` one over the pull and push pair counts), the gradient is
+    ``dL/de_i = sum_j 2 (g_ij / d_ij) (e_i - e_j)`` (masks and distances are symmetric, so each
+    unordered pair appears twice; diagonal terms vanish). Distances come from one ``bmm`` of
+    ``[e, |e|^2, 1]`` with ``[-2e, 1, |e|^2]``; the rest is a dozen in-place element-wise passes
+    over the (F, P, P) tensor and one more ``bmm`` -- about 4x faster on a CPU than autograd over
+    the same expression (:func:`push_pull_loss_reference`), which dominated an iteration's time.
+    Coincident embeddings get a bounded gradient (``d`` clamped at 1e-6).
+    """
+
+    @staticmethod
+    def forward(ctx, e, pull, push, t_p, violating_only=False):
+        a = 1.0 / max(float(pull.sum()), 1.0)
+        sq = (e * e).sum(-1, keepdim=True)
+        one = torch.ones_like(sq)
+        lhs = torch.cat([e, sq, one], -1)
+        rhs = torch.cat([-2.0 * e, one, sq], -1)
+        d = torch.bmm(lhs, rhs.transpose(1, 2)).clamp_(min=0).sqrt_()
+        loss = torch.dot(d.view(-1), pull.reshape(-1)) * a
+        h = torch.sub(t_p, d).clamp_(min=0)
+        if violating_only:  # mean over the push pairs closer than t_p only
+            b = 1.0 / max(float(torch.count_nonzero((h > 0).logical_and_(push > 0))), 1.0)
+        else:
+            b = 1.0 / max(float(push.sum()), 1.0)
+        loss = loss + torch.dot(h.view(-1), push.reshape(-1)) * b
+        # h <- g / d, in place: sign(hinge) * push * (-b) + a * pull, over max(d, 1e-6)
+        h.sign_().mul_(push).mul_(-b).add_(pull, alpha=a).div_(d.clamp_(min=1e-6))
+        grad = 2.0 * (h.sum(-1, keepdim=True) * e - torch.bmm(h, e))
+        ctx.save_for_backward(grad)
+        return loss
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (grad,) = ctx.saved_tensors
+        return grad_out * grad, None, None, None, None
+
+
+def push_pull_loss(e: torch.Tensor, pull: torch.Tensor, push: torch.Tensor, t_p: float = 1.0,
+                   push_mean: str = "all") -> torch.Tensor:
+    """Mean over pull pairs of ``||e_i - e_j||`` + mean over push pairs of ``relu(t_p - ||e_i - e_j||)``.
+
+    ``e`` (F, P, C) predictions; ``pull``/``push`` (F, P, P) symmetric masks (bool or 0/1 float,
+    as from :func:`pair_masks`). An empty set of pairs contributes 0. Differentiable in ``e``
+    (:class:`_PushPull`; :func:`push_pull_loss_reference` is the plain autograd version).
+    ``push_mean="all"`` is the paper's mean over all push pairs; ``"violating"`` divides the
+    push sum by the number of push pairs still closer than ``t_p`` instead (same sum, same
+    gradient direction, a larger weight once most push pairs are satisfied; see MLPParams).
+    """
+    if push_mean not in ("all", "violating"):
+        raise ValueError(f"push_mean must be 'all' or 'violating', got {push_mean!r}")
+    return _PushPull.apply(e, pull.to(torch.float32), push.to(torch.float32), float(t_p),
+                           push_mean == "violating")
+
+
+def push_pull_loss_reference(e: torch.Tensor, pull: torch.Tensor, push: torch.Tensor,
+                             t_p: float = 1.0) -> torch.Tensor:
+    """The same loss written directly with autograd (slower; for tests)."""
+    pull, push = pull.bool(), push.bool()
+    diff = e[:, :, None, :] - e[:, None, :, :]
+    d = (diff.square().sum(-1) + 1e-12).sqrt()
+    zero = e.sum() * 0
+    n_pull, n_push = pull.sum(), push.sum()
+    a = (d * pull).sum() / n_pull if n_pull > 0 else zero
+    b = (torch.relu(t_p - d) * push).sum() / n_push if n_push > 0 else zero
+    return a + b
+
+
+@dataclass
+class KeyframeSamples:
+    """One keyframe's training pixels: world points (N,3), cue embeddings (N,D), camera normals (N,3)."""
+
+    points: np.ndarray
+    embeddings: np.ndarray
+    normals: np.ndarray
+
+
+class EmbeddingTrainer:
+    """The per-scene MLP, its optimiser and its keyframe buffer.
+
+    ``add_keyframe(points, embeddings, normals)`` buffers one keyframe's pixels (already filtered:
+    depth in (0, max_depth], a normal); ``step()`` runs one iteration of the paper's online rule;
+    ``step_on(frame_ids)`` one iteration on given frames; ``embed(points)`` evaluates the MLP.
+    """
+
+    def __init__(self, params: MLPParams | None = None):
+        self.params = p = params or MLPParams()
+        self.device = torch.device(p.device)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(p.seed)
+            self.model = EmbeddingMLP(p).to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.lr)
+        self.generator = torch.Generator().manual_seed(p.seed)
+        self._pool_rng = np.random.default_rng(p.seed)
+        self.offsets: list[int] = []
+        self.counts: list[int] = []
+        self._size = 0
+        self._dim = None
+        self._buf = None  # (cap, 3 + D + 3) float32
+        self.iterations = 0
+        self.last_loss = float("nan")
+
+    # -- buffer ---------------------------------------------------------------------------
+    @property
+    def num_keyframes(self) -> int:
+        return len(self.counts)
+
+    def add_keyframe(self, points, embeddings, normals) -> int:
+        """Buffer one keyframe's pixels; returns its index. Empty keyframes are kept (never drawn)."""
+        pts = np.asarray(points, np.float32).reshape(-1, 3)
+        emb = np.asarray(embeddings, np.float32)
+        emb = emb.reshape(-1, emb.shape[-1] if emb.ndim > 1 else 1)
+        nrm = np.asarray(normals, np.float32).reshape(-1, 3)
+        if len(emb) != len(pts) or len(nrm) != len(pts):
+            raise ValueError("points, embeddings and normals must have the same number of pixels")
+        if self._dim is None:
+            self._dim = emb.shape[1]
+        elif emb.shape[1] != self._dim:
+            raise ValueError(f"cue embeddings must have {self._dim} channels, got {emb.shape[1]}")
+        keep = np.isfinite(pts).all(1) & np.isfinite(emb).all(1) & (np.abs(nrm).sum(1) > 0)
+        pts, emb, nrm = pts[keep], emb[keep], nrm[keep]
+        cap = self.params.pool_per_frame
+        if cap is not None and len(pts) > cap:
+            sel = np.sort(self._pool_rng.choice(len(pts), cap, replace=False))
+            pts, emb, nrm = pts[sel], emb[sel], nrm[sel]
+        rows = torch.from_numpy(np.concatenate([pts, emb, nrm], axis=1))
+        need = self._size + len(rows)
+        if self._buf is None or need > self._buf.shape[0]:
+            new_cap = max(need, 2 * (0 if self._buf is None else self._buf.shape[0]), 4096)
+            buf = torch.empty((new_cap, rows.shape[1]), dtype=torch.float32, device=self.device)
+            if self._buf is not None:
+                buf[:self._size] = self._buf[:self._size]
+            self._buf = buf
+        self._buf[self._size:need] = rows.to(self.device)
+        self.offsets.append(self._size)
+        self.counts.append(len(rows))
+        self._size = need
+        return len(self.counts) - 1
+
+    def sample(self, frame_ids: torch.Tensor):
+        """``pixels_per_frame`` random pixels of each frame: points (F,P,3), cues (F,P,D),
+        normals (F,P,3), valid (F,P) (False only for empty frames)."""
+        P = self.params.pixels_per_frame
+        offs = torch.as_tensor(self.offsets, dtype=torch.int64)[frame_ids]
+        cnts = torch.as_tensor(self.counts, dtype=torch.int64)[frame_ids]
+        r = torch.rand((len(frame_ids), P), generator=self.generator)
+        idx = offs[:, None] + (r * cnts[:, None]).long().clamp_max((cnts - 1).clamp_min(0)[:, None])
+        rows = self._buf[idx.to(self.device)]
+        valid = (cnts > 0)[:, None].expand(-1, P).to(self.device)
+        D = self._dim
+        return rows[..., :3], rows[..., 3:3 + D], rows[..., 3 + D:], valid
+
+    # -- training -------------------------------------------------------------------------
+    def online_frames(self) -> torch.Tensor:
+        """The paper's frame choice: all while fewer than 50 are buffered, else the 10 most
+        recent plus 40 random older ones."""
+        p = self.params
+        n = self.num_keyframes
+        if n < p.all_frames_below:
+            return torch.arange(n)
+        recent = torch.arange(n - p.recent_frames, n)
+        older = torch.randperm(n - p.recent_frames, generator=self.generator)[:p.older_frames]
+        return torch.cat([torch.sort(older).values, recent])
+
+    def step_on(self, frame_ids) -> float:
+        """One Adam iteration on the given keyframes (one forward pass for all of them)."""
+        p = self.params
+        frame_ids = torch.as_tensor(frame_ids, dtype=torch.int64).reshape(-1)
+        cnts = torch.as_tensor(self.counts, dtype=torch.int64)
+        frame_ids = frame_ids[cnts[frame_ids] > 0]
+        if frame_ids.numel() == 0:
+            return float("nan")
+        pts, x, nrm, _valid = self.sample(frame_ids)
+        with torch.no_grad():
+            pull, push = pair_masks(x, nrm, p.t_e, p.t_n)
+        F, P, _ = pts.shape
+        e = self.model(pts.reshape(-1, 3)).reshape(F, P, -1)
+        loss = push_pull_loss(e, pull, push, p.t_p, p.push_mean)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.iterations += 1
+        self.last_loss = float(loss.detach())
+        return self.last_loss
+
+    def step(self, iterations: int = 1) -> float:
+        """``iterations`` iterations of the paper's online rule; returns the last loss."""
+        loss = float("nan")
+        for _ in range(iterations):
+            if self.num_keyframes == 0:
+                break
+            loss = self.step_on(self.online_frames())
+        return loss
+
+    # -- evaluation -----------------------------------------------------------------------
+    def embed(self, points) -> np.ndarray:
+        """(V, C) float32 embeddings of world points, evaluated in chunks of ``embed_chunk``."""
+        pts = torch.as_tensor(np.asarray(points, np.float32).reshape(-1, 3))
+        out = np.empty((len(pts), self.params.out_dim), np.float32)
+        step = max(1, int(self.params.embed_chunk))
+        self.model.eval()
+        with torch.inference_mode():
+            for s in range(0, len(pts), step):
+                out[s:s + step] = self.model(pts[s:s + step].to(self.device)).cpu().numpy()
+        self.model.train()
+        return out
+
+
+ProgressFn = Callable[[float, str], None]
+
+
+def _load(trainer: EmbeddingTrainer, frames: Sequence[KeyframeSamples]) -> None:
+    for f in frames:
+        trainer.add_keyframe(f.points, f.embeddings, f.normals)
+
+
+def fit_offline(frames: Sequence[KeyframeSamples], params: MLPParams | None = None,
+                progress: ProgressFn | None = None) -> EmbeddingTrainer:
+    """The offline schedule (module docstring): all keyframes buffered, ``offline_iterations``
+    iterations on ``offline_frames`` random keyframes each."""
+    p = params or MLPParams()
+    trainer = EmbeddingTrainer(p)
+    _load(trainer, frames)
+    n = trainer.num_keyframes
+    if n == 0:
+        return trainer
+    k = min(n, p.offline_frames)
+    with torch_threads(p.num_threads):
+        for it in range(p.offline_iterations):
+            ids = torch.arange(n) if k == n else torch.sort(torch.randperm(n, generator=trainer.generator)[:k]).values
+            trainer.step_on(ids)
+            if progress is not None and it % 10 == 0:
+                progress(it / p.offline_iterations, f"embedding MLP {it}/{p.offline_iterations}")
+    return trainer
+
+
+def fit_online(frames: Sequence[KeyframeSamples], params: MLPParams | None = None,
+               progress: ProgressFn | None = None) -> EmbeddingTrainer:
+    """The paper's online schedule run to the end of the sequence: for each keyframe in order,
+    ``add_keyframe`` then ``iterations_per_keyframe`` iterations of :meth:`EmbeddingTrainer.step`."""
+    p = params or MLPParams()
+    trainer = EmbeddingTrainer(p)
+    with torch_threads(p.num_threads):
+        for i, f in enumerate(frames):
+            trainer.add_keyframe(f.points, f.embeddings, f.normals)
+            trainer.step(p.iterations_per_keyframe)
+            if progress is not None:
+                progress((i + 1) / len(frames), f"embedding MLP keyframe {i + 1}/{len(frames)}")
+    return trainer
+
+
+def online_iterations(num_keyframes: int, params: MLPParams | None = None) -> tuple[int, int]:
+    """(iterations, frame draws) of the online schedule for ``num_keyframes`` keyframes."""
+    p = params or MLPParams()
+    draws = 0
+    for n in range(1, num_keyframes + 1):
+        per = n if n < p.all_frames_below else p.recent_frames + min(p.older_frames, n - p.recent_frames)
+        draws += per * p.iterations_per_keyframe
+    return num_keyframes * p.iterations_per_keyframe, draws
+
+
+__all__ = [
+    "EmbeddingMLP",
+    "EmbeddingTrainer",
+    "HarmonicEncoding",
+    "KeyframeSamples",
+    "MLPParams",
+    "fit_offline",
+    "fit_online",
+    "online_iterations",
+    "pair_masks",
+    "push_pull_loss",
+    "push_pull_loss_reference",
+]

@@ -1,0 +1,596 @@
+"""Plane grouping on mesh vertices: sequential RANSAC and its post-processing (NOTES.md step 4).
+
+One module serves both methods; they differ only in the RANSAC inlier test and the merge rule:
+
+- ``method="geometry"`` (the SR + RANSAC baseline): inlier if ``|n_s . p + d_s| < r_d`` and
+  ``|n_s . n| > 0.8``; planes merge if ``n_i . n_j > 0.8`` and ``|d_i - d_j| < 0.3 m``.
+- ``method="embedding"`` (AirPlanes): inlier if ``|n_s . p + d_s| < r_d`` and ``||e - e_s|| < r_e``
+  (the paper has no normal test; ``embedding_normal_threshold`` > 0 adds ``|n_s . n| >`` it); planes
+  merge if ``||e_i - e_j|| < 0.2`` and ``n_i . n_j > 0.6``.
+
+A hypothesis is one random remaining vertex ``s`` with its normal: the plane through ``p_s`` with
+normal ``n_s`` (``d_s = -n_s . p_s``). :func:`group_planes` runs, in the paper's order:
+sequential RANSAC -> merge -> connected components over mesh edges -> label propagation (embedding
+method) -> planes under ``min_plane_vertices`` dropped -> ids compacted (0 = largest plane).
+
+Implementation notes
+--------------------
+- RANSAC runs in torch (``torch.inference_mode``, float32, on ``device``; CPU by default). All
+  hypotheses of one plane are scored at once with batched matmuls, in hypothesis chunks of at most
+  ``params.chunk_elems`` (hypothesis x vertex) entries so memory stays bounded (and the blocks stay
+  in cache). Points are centred on their mean first, which keeps float32 offsets accurate.
+- Scoring (successive, see :func:`select_hypothesis`): with the default
+  ``params.score_stages = ((64, 100), (512, 10), (4096, 1))`` all 1000 hypotheses are scored on
+  64 vertices drawn from the remaining ones, the best 100 on 512 others, the best 10 on 4096 and
+  the winner's inliers are then found exactly over all remaining vertices. A stage whose sample
+  would cover the remaining vertices scores exactly instead. If the winner has fewer than
+  ``min_inliers`` inliers, all hypotheses are scored exactly before stopping, so the stop test is
+  the paper's. ``score_stages=()`` scores every hypothesis exactly on every remaining vertex (the
+  paper's procedure, ~10x slower on CPU); on the test rooms and benchmark scenes both agree as well
+  as two exact runs with different seeds agree with each other.
+- Inlier tests compare squares (``dist^2 < r_d^2``...) and the built-in ones count through a float
+  margin (``min`` of the two conditions, > 0 = inlier), which vectorises better than booleans.
+- Randomness comes only from a CPU ``torch.Generator`` seeded with ``params.seed``, and ties are
+  broken by index (stable sorts, first argmax), so results are identical from run to run.
+- Merge sign convention: mesh normals are consistently oriented (towards the free space the cameras
+  saw), so the merge rules use the *signed* dot product of the plane normals: the two faces of a
+  thin wall, or a floor and a ceiling, never merge. (The RANSAC normal test uses ``|n_s . n|`` as
+  in NOTES.md.)
+- Propagation for the geometry method: skipped by default (``params.propagate_geometry=False``).
+  The baseline's mesh keeps its non-planar regions (there is no planar probability to remove
+  them), and growing planes into them along edges would swallow clutter. With
+  ``propagate_geometry=True`` the vertex normals are used as the feature (nearest normal).
+- Post-processing (merge, components, propagation, drop, relabel) is vectorised numpy/scipy; the
+  only Python loops run over found planes (<= ``max_planes``) and propagation rounds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+import torch
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from ..progress import ProgressCallback
+from ..runtime import torch_threads
+from .planarize import fit_planes, group_median
+
+METHODS = ("geometry", "embedding")
+
+
+@dataclass
+class GroupingParams:
+    """Grouping parameters; defaults are the paper's values (NOTES.md step 4)."""
+
+    # Sequential RANSAC.
+    hypotheses: int = 1000            # hypotheses per plane
+    max_planes: int = 100             # at most this many RANSAC planes
+    min_inliers: int = 100            # stop when the best plane has fewer inliers
+    distance_threshold: float = 0.10  # r_d (m): |n_s . p + d_s| < r_d
+    normal_threshold: float = 0.8     # geometry test: |n_s . n| > 0.8
+    embedding_radius: float = 0.5  # r_e: ||e - e_s|| < r_e (embedding test)
+    # embedding test: also |n_s . n| > this; 0 (the paper's test) checks no normal
+    embedding_normal_threshold: float = 0.0
+    # Merge rules (signed normal dot products, see module notes).
+    merge_normal_dot_geometry: float = 0.8
+    merge_offset_geometry: float = 0.3        # m
+    merge_embedding_distance: float = 0.2
+    merge_normal_dot_embedding: float = 0.6
+    # Post-processing.
+    propagation_rounds: int = 10
+    propagate_geometry: bool = False  # geometry method: propagate by nearest normal if True
+    min_plane_vertices: int = 100     # planes with fewer vertices become unlabelled
+    seed: int = 0
+    # Speed / memory (not in the paper).
+    # successive scoring stages (vertices sampled, hypotheses kept); () = exact, as in the paper
+    score_stages: tuple[tuple[int, int], ...] = ((64, 100), (512, 10), (4096, 1))
+    chunk_elems: int = 1 << 16        # max hypothesis x vertex entries evaluated per block
+    cpu_threads: int | None = 1       # torch intra-op threads while RANSAC runs on CPU (None: as is)
+
+
+class VertexSet:
+    """Per-vertex data an inlier test may read, packed in one (D,N) float tensor ``data_t``.
+
+    Views: ``points`` (N,3), ``normals`` (N,3), ``embeddings`` (N,C) or None, their transposes
+    ``points_t`` (3,N), ``normals_t``, ``embeddings_t`` (contiguous rows: matmuls against them are
+    several times faster than against ``.T`` views of (N,3) arrays) and ``embeddings_sq`` (N,).
+    One packed tensor also makes :meth:`take` a single gather.
+    """
+
+    __slots__ = ("data_t", "dim")
+
+    def __init__(self, points: torch.Tensor, normals: torch.Tensor,
+                 embeddings: torch.Tensor | None = None):
+        rows = [points.T, normals.T]
+        self.dim = 0
+        if embeddings is not None:
+            embeddings = embeddings.reshape(points.shape[0], -1)
+            self.dim = embeddings.shape[1]
+            rows += [embeddings.T, (embeddings * embeddings).sum(dim=1)[None, :]]
+        self.data_t = torch.cat(rows, dim=0).contiguous()
+
+    @classmethod
+    def from_packed(cls, data_t: torch.Tensor, dim: int) -> "VertexSet":
+        """Wrap a packed (6 + C + 1, N) tensor (rows: points, normals, embeddings, |e|^2)."""
+        obj = cls.__new__(cls)
+        obj.data_t, obj.dim = data_t, dim
+        return obj
+
+    def __len__(self) -> int:
+        return int(self.data_t.shape[1])
+
+    @property
+    def points_t(self) -> torch.Tensor:
+        return self.data_t[0:3]
+
+    @property
+    def normals_t(self) -> torch.Tensor:
+        return self.data_t[3:6]
+
+    @property
+    def embeddings_t(self) -> torch.Tensor | None:
+        return self.data_t[6:6 + self.dim] if self.dim else None
+
+    @property
+    def embeddings_sq(self) -> torch.Tensor | None:
+        return self.data_t[6 + self.dim] if self.dim else None
+
+    @property
+    def points(self) -> torch.Tensor:
+        return self.points_t.T
+
+    @property
+    def normals(self) -> torch.Tensor:
+        return self.normals_t.T
+
+    @property
+    def embeddings(self) -> torch.Tensor | None:
+        return self.embeddings_t.T if self.dim else None
+
+    def take(self, index) -> "VertexSet":
+        """The vertices at ``index``: a slice (a view), an index tensor or a boolean mask.
+
+        Gathers go through ``index_select`` (several times faster than advanced indexing along
+        dim 1, and ~10x faster than boolean-mask indexing, on CPU)."""
+        if isinstance(index, slice):
+            return VertexSet.from_packed(self.data_t[:, index], self.dim)
+        index = torch.as_tensor(index, device=self.data_t.device)
+        if index.dtype == torch.bool:
+            index = index.nonzero().squeeze(1)
+        return VertexSet.from_packed(self.data_t.index_select(1, index), self.dim)
+
+
+class InlierTest(Protocol):
+    """``test(seeds, verts, params, chunk_elems=None) -> (H,V) bool``: is ``verts[v]`` an inlier
+    of the hypothesis defined by seed vertex ``seeds[h]`` (its point and normal)?"""
+
+    def __call__(self, seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+                 chunk_elems: int | None = None) -> torch.Tensor: ...
+
+
+def _hypothesis_chunk(num_verts: int, chunk_elems: int | None, num_hyp: int) -> int:
+    if chunk_elems is None:
+        return max(1, num_hyp)
+    return max(1, min(num_hyp, int(chunk_elems) // max(1, num_verts)))
+
+
+def _chunked(block: Callable[[VertexSet, VertexSet, GroupingParams], torch.Tensor],
+             seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+             chunk_elems: int | None) -> torch.Tensor:
+    h = len(seeds)
+    step = _hypothesis_chunk(len(verts), chunk_elems, h)
+    if step >= h:
+        return block(seeds, verts, params)
+    out = torch.empty((h, len(verts)), dtype=torch.bool, device=verts.points.device)
+    for s in range(0, h, step):
+        out[s:s + step] = block(seeds.take(slice(s, s + step)), verts, params)
+    return out
+
+
+def _plane_distance(seeds: VertexSet, verts: VertexSet) -> torch.Tensor:
+    """(H,V) signed distance of each vertex to each seed plane (one addmm)."""
+    n = seeds.normals
+    d = -(n * seeds.points).sum(dim=1, keepdim=True)
+    return torch.addmm(d, n, verts.points_t)
+
+
+def _normal_margin(seeds: VertexSet, verts: VertexSet, t: float) -> torch.Tensor:
+    """(H,V) float ``(n_s . n)^2 - t^2``, > 0 exactly where ``|n_s . n| > t``."""
+    b = seeds.normals @ verts.normals_t
+    return b.mul_(b).sub_(t * t)
+
+
+def _distance_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+    """(H,V) float ``r_d^2 - dist^2``, > 0 exactly where ``|n_s . p + d_s| < r_d``."""
+    a = _plane_distance(seeds, verts)
+    return a.mul_(a).neg_().add_(params.distance_threshold ** 2)
+
+
+def _geometry_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+    """(H,V) float, > 0 exactly for inliers: ``min(r_d^2 - dist^2, (n_s . n)^2 - t_n^2)``.
+
+    Squares instead of ``abs`` and one float ``minimum`` instead of two boolean comparisons and an
+    ``and``: in-place float ops that vectorise well (about twice as fast on CPU)."""
+    a = _distance_margin(seeds, verts, params)
+    if params.normal_threshold <= 0:  # |n_s . n| > t always holds
+        return a
+    return torch.minimum(a, _normal_margin(seeds, verts, params.normal_threshold), out=a)
+
+
+def _embedding_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+    """(H,V) float, > 0 exactly for inliers: ``min(r_e^2 - ||e - e_s||^2, r_d^2 - dist^2)``, and
+    ``(n_s . n)^2 - t^2`` as a third term when ``embedding_normal_threshold`` t > 0."""
+    if seeds.dim == 0 or verts.dim == 0:
+        raise ValueError("the embedding inlier test needs per-vertex embeddings")
+    # r_e^2 - ||e - e_s||^2 = 2 e_s . e - |e_s|^2 - |e|^2 + r_e^2
+    e = torch.addmm(seeds.embeddings_sq[:, None], seeds.embeddings, verts.embeddings_t,
+                    alpha=-2.0)
+    e.add_(verts.embeddings_sq[None, :]).neg_().add_(params.embedding_radius ** 2)
+    a = torch.minimum(_distance_margin(seeds, verts, params), e, out=e)
+    if params.embedding_normal_threshold <= 0:
+        return a
+    return torch.minimum(a, _normal_margin(seeds, verts, params.embedding_normal_threshold), out=a)
+
+
+def _geometry_block(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+    return _geometry_margin(seeds, verts, params) > 0
+
+
+def _embedding_block(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+    return _embedding_margin(seeds, verts, params) > 0
+
+
+def geometry_inliers(seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+                     chunk_elems: int | None = None) -> torch.Tensor:
+    """Geometry-only test, (H,V) bool: ``|n_s . p + d_s| < r_d`` and ``|n_s . n| > t_n``
+    (evaluated on squares, see :func:`_geometry_margin`).
+
+    Evaluated in blocks of at most ``chunk_elems`` hypothesis x vertex entries (all at once when
+    None); only the boolean result is (H,V)."""
+    return _chunked(_geometry_block, seeds, verts, params, chunk_elems)
+
+
+def embedding_inliers(seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+                      chunk_elems: int | None = None) -> torch.Tensor:
+    """Embedding test, (H,V) bool: ``|n_s . p + d_s| < r_d`` and ``||e - e_s|| < r_e`` (and
+    ``|n_s . n| > embedding_normal_threshold`` when that is > 0; the paper has no normal test).
+    Chunked like :func:`geometry_inliers`."""
+    return _chunked(_embedding_block, seeds, verts, params, chunk_elems)
+
+
+# The built-in tests also expose their float margin (> 0 = inlier), which counts faster.
+geometry_inliers.margin = _geometry_margin
+embedding_inliers.margin = _embedding_margin
+TESTS: dict[str, InlierTest] = {"geometry": geometry_inliers, "embedding": embedding_inliers}
+
+
+def count_inliers(test: InlierTest, seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+                  chunk_elems: int | None = None) -> torch.Tensor:
+    """(H,) int64 inlier count of every hypothesis; the (H,V) mask never exists beyond one
+    block of ``chunk_elems`` entries (default ``params.chunk_elems``)."""
+    chunk_elems = params.chunk_elems if chunk_elems is None else chunk_elems
+    h = len(seeds)
+    step = _hypothesis_chunk(len(verts), chunk_elems, h)
+    out = torch.empty(h, dtype=torch.int64, device=verts.points.device)
+    margin = getattr(test, "margin", None)
+    for s in range(0, h, step):
+        block = seeds.take(slice(s, s + step))
+        if margin is not None:
+            # sign(m) clamped to {0, 1}: a float sum of ones, exact below 2^24 vertices
+            out[s:s + step] = margin(block, verts, params).sign_().clamp_(min=0).sum(dim=1)
+        else:
+            out[s:s + step] = test(block, verts, params).sum(dim=1)
+    return out
+
+
+def _resolve_test(test) -> InlierTest:
+    if isinstance(test, str):
+        if test not in TESTS:
+            raise ValueError(f"unknown inlier test {test!r}; expected one of {sorted(TESTS)}")
+        return TESTS[test]
+    return test
+
+
+def _tensor(a, device, dtype=torch.float32) -> torch.Tensor:
+    if isinstance(a, torch.Tensor):
+        return a.detach().to(device=device, dtype=dtype)
+    return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device)
+
+
+def _numpy(a, dtype=None) -> np.ndarray:
+    if isinstance(a, torch.Tensor):
+        a = a.detach().cpu().numpy()
+    a = np.asarray(a)
+    return a if dtype is None else a.astype(dtype, copy=False)
+
+
+def _best_exact(test: InlierTest, seeds: VertexSet, cand: torch.Tensor, pool: VertexSet,
+                params: GroupingParams) -> int:
+    counts = count_inliers(test, seeds.take(cand), pool, params)
+    return int(cand[int(torch.argmax(counts))])  # argmax: first of equal counts
+
+
+def select_hypothesis(test: InlierTest, seeds: VertexSet, pool: VertexSet, params: GroupingParams,
+                      generator: torch.Generator) -> tuple[int, torch.Tensor]:
+    """Pick the hypothesis with the most inliers: ``(index into seeds, inlier mask over pool)``.
+
+    Successive scoring (``params.score_stages``): each stage ``(samples, keep)`` scores the
+    surviving hypotheses on ``samples`` vertices drawn from ``pool`` and keeps the ``keep`` best
+    (stable order: ties go to the earlier hypothesis). A stage whose ``samples`` reaches
+    ``len(pool)`` scores exactly on the whole pool and decides. Several survivors after the last
+    stage are scored exactly. If the chosen one has fewer than ``min_inliers`` inliers, every
+    hypothesis is scored exactly before giving up, so the stop test is the paper's.
+    """
+    r = len(pool)
+    device = pool.points.device
+    cand = torch.arange(len(seeds), device=device)
+    exact_all = False
+    best = None
+    for samples, keep in params.score_stages:
+        if samples >= r:
+            best = _best_exact(test, seeds, cand, pool, params)
+            exact_all = len(cand) == len(seeds)
+            break
+        if len(cand) <= 1:
+            break
+        idx = torch.randint(r, (int(samples),), generator=generator).to(device)
+        counts = count_inliers(test, seeds.take(cand), pool.take(idx), params)
+        cand = cand[torch.sort(counts, descending=True, stable=True).indices[:max(1, int(keep))]]
+    if best is None:
+        best = int(cand[0]) if len(cand) == 1 else _best_exact(test, seeds, cand, pool, params)
+        exact_all = len(cand) == len(seeds)
+    inl = test(seeds.take(slice(best, best + 1)), pool, params)[0]
+    if not exact_all and int(inl.sum()) < params.min_inliers:
+        best = _best_exact(test, seeds, torch.arange(len(seeds), device=device), pool, params)
+        inl = test(seeds.take(slice(best, best + 1)), pool, params)[0]
+    return best, inl
+
+
+@torch.inference_mode()
+def sequential_ransac(points, normals, test: InlierTest | str = "geometry",
+                      params: GroupingParams | None = None, embeddings=None,
+                      generator: torch.Generator | None = None, device=None,
+                      progress: ProgressCallback | None = None) -> np.ndarray:
+    """Sequential RANSAC over vertices: returns labels (V,) int64, plane k = k-th plane found,
+    -1 = left over.
+
+    Per plane: ``params.hypotheses`` seed vertices are drawn from the remaining ones; every
+    hypothesis is scored with ``test`` (successively, see :func:`select_hypothesis`); the best
+    one's inliers become the plane and leave the pool. Stops after ``max_planes`` planes, or when
+    the best plane has fewer than ``min_inliers`` inliers. ``generator`` (CPU) defaults to one
+    seeded with ``params.seed``; ``device`` (default CPU) is where the scoring runs. Normals are
+    renormalised; vertices with non-finite data or a zero normal stay unlabelled.
+    """
+    params = params or GroupingParams()
+    test = _resolve_test(test)
+    device = torch.device(device or "cpu")
+    if generator is None:
+        generator = torch.Generator().manual_seed(int(params.seed))
+    with torch_threads(params.cpu_threads, device):
+        pts = _tensor(points, device).reshape(-1, 3)
+        num = pts.shape[0]
+        labels = torch.full((num,), -1, dtype=torch.int64, device=device)
+        nrm = _tensor(normals, device).reshape(num, 3)
+        emb = None if embeddings is None else _tensor(embeddings, device).reshape(num, -1)
+        # vertices with a non-finite value or a degenerate normal never join or seed a plane
+        # (a zero normal would put every vertex at distance 0 of its hypothesis)
+        length = nrm.norm(dim=1)
+        valid = torch.isfinite(pts).all(dim=1) & torch.isfinite(length) & (length > 1e-6)
+        if emb is not None:
+            valid &= torch.isfinite(emb).all(dim=1)
+        index = valid.nonzero().squeeze(1)
+        if len(index):
+            pts = pts.index_select(0, index)
+            pts = pts - pts.mean(dim=0, keepdim=True)
+            nrm = nrm.index_select(0, index) / length.index_select(0, index)[:, None]
+            emb = None if emb is None else emb.index_select(0, index)
+            pool = VertexSet(pts, nrm, emb)
+            _ransac_loop(test, pool, index, labels, params, generator, progress)
+    return _numpy(labels)
+
+
+def _ransac_loop(test: InlierTest, pool: VertexSet, remaining: torch.Tensor, labels: torch.Tensor,
+                 params: GroupingParams, generator: torch.Generator,
+                 progress: ProgressCallback | None) -> None:
+    """The sequential loop: writes plane numbers into ``labels`` in place; ``remaining`` is the
+    vertex index of each pool entry (the pool and it shrink together)."""
+    num = len(labels)
+    n_hyp = int(params.hypotheses)
+    device = pool.points_t.device
+    for k in range(int(params.max_planes)):
+        r = remaining.shape[0]
+        if r < params.min_inliers or r == 0:
+            break
+        seed_idx = torch.randint(r, (n_hyp,), generator=generator).to(device)
+        seeds = pool.take(seed_idx)
+        best, inl = select_hypothesis(test, seeds, pool, params, generator)
+        best_count = int(inl.sum())
+        if best_count < params.min_inliers:
+            break
+        labels.index_fill_(0, remaining.index_select(0, inl.nonzero().squeeze(1)), k)
+        keep = (~inl).nonzero().squeeze(1)
+        remaining = remaining.index_select(0, keep)
+        pool = pool.take(keep)
+        if progress is not None:
+            progress(1.0 - remaining.shape[0] / num, f"plane {k + 1}: {best_count} vertices")
+
+
+def _plane_count(labels: np.ndarray) -> int:
+    return int(labels.max()) + 1 if len(labels) and labels.max() >= 0 else 0
+
+
+def plane_statistics(labels, points, normals, embeddings=None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Per plane: median normal (sign-consistent, unit), median offset, median embedding
+    (``None`` without embeddings); arrays indexed by label 0..P-1."""
+    labels = _numpy(labels, np.int64)
+    num_planes = _plane_count(labels)
+    plane_n, offsets = fit_planes(_numpy(points), _numpy(normals), labels, num_planes)
+    plane_e = None
+    if embeddings is not None:
+        sel = labels >= 0
+        plane_e = group_median(_numpy(embeddings, np.float64)[sel], labels[sel], num_planes)
+    return plane_n, offsets, plane_e
+
+
+def merge_planes(labels, points, normals, embeddings=None, method: str = "geometry",
+                 params: GroupingParams | None = None) -> np.ndarray:
+    """Merge planes whose median parameters meet the method's rule, transitively.
+
+    geometry: ``n_i . n_j > merge_normal_dot_geometry`` and ``|d_i - d_j| < merge_offset_geometry``;
+    embedding: ``||e_i - e_j|| < merge_embedding_distance`` and
+    ``n_i . n_j > merge_normal_dot_embedding``. All pairs are tested at once; merged groups are the
+    connected components of the pair graph, numbered in order of their smallest old id.
+    """
+    params = params or GroupingParams()
+    labels = _numpy(labels, np.int64).copy()
+    num_planes = _plane_count(labels)
+    if num_planes < 2:
+        return labels
+    plane_n, offsets, plane_e = plane_statistics(
+        labels, points, normals, embeddings if method == "embedding" else None)
+    dots = plane_n @ plane_n.T
+    if method == "geometry":
+        adj = (dots > params.merge_normal_dot_geometry) & (
+            np.abs(offsets[:, None] - offsets[None, :]) < params.merge_offset_geometry)
+    elif method == "embedding":
+        if plane_e is None:
+            raise ValueError("merging by embedding needs per-vertex embeddings")
+        dist = np.linalg.norm(plane_e[:, None, :] - plane_e[None, :, :], axis=2)
+        adj = (dist < params.merge_embedding_distance) & (dots > params.merge_normal_dot_embedding)
+    else:
+        raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
+    present = np.bincount(labels[labels >= 0], minlength=num_planes) > 0
+    adj &= present[:, None] & present[None, :]
+    _, comp = connected_components(coo_matrix(adj), directed=False)
+    sel = labels >= 0
+    labels[sel] = comp[labels[sel]]
+    return labels
+
+
+def _edges(edges) -> np.ndarray:
+    return _numpy(edges, np.int64).reshape(-1, 2)
+
+
+def split_connected_components(labels, edges) -> np.ndarray:
+    """Split every plane into its connected components over mesh edges whose two ends carry that
+    plane's label; each component gets its own id (numbered by its lowest vertex index)."""
+    labels = _numpy(labels, np.int64).copy()
+    num = len(labels)
+    e = _numpy(edges).reshape(-1, 2)
+    la, lb = labels[e[:, 0]], labels[e[:, 1]]
+    e = e[(la >= 0) & (la == lb)]
+    graph = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(num, num))
+    ncomp, comp = connected_components(graph, directed=True, connection="weak")
+    sel = labels >= 0
+    used = np.zeros(ncomp, dtype=bool)
+    used[comp[sel]] = True
+    new_id = np.cumsum(used) - 1  # components of labelled vertices, in order of lowest vertex
+    labels[sel] = new_id[comp[sel]]
+    return labels
+
+
+def propagate_labels(labels, edges, features, rounds: int = 10) -> np.ndarray:
+    """Grow labels along mesh edges into unlabelled vertices, ``rounds`` times.
+
+    Each round, every unlabelled vertex with at least one labelled neighbour takes the label of
+    the labelled neighbour whose feature (embedding; normal for the geometry method) is nearest
+    to its own (ties: lower label). All vertices of a round are updated at once from the labels
+    of the previous round. Stops early when nothing changes.
+    """
+    labels = _numpy(labels, np.int64).copy()
+    feats = _numpy(features, np.float32).reshape(len(labels), -1)
+    e = _edges(edges)
+    src = np.concatenate([e[:, 0], e[:, 1]])
+    dst = np.concatenate([e[:, 1], e[:, 0]])
+    for _ in range(int(rounds)):
+        cand = (labels[src] >= 0) & (labels[dst] < 0)
+        if not cand.any():
+            break
+        s, d = src[cand], dst[cand]
+        diff = feats[d] - feats[s]
+        dist = np.einsum("ij,ij->i", diff, diff)
+        lab = labels[s]
+        order = np.lexsort((lab, dist, d))
+        d_sorted = d[order]
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = d_sorted[1:] != d_sorted[:-1]
+        pick = order[first]
+        labels[d[pick]] = lab[pick]
+    return labels
+
+
+def drop_small_planes(labels, min_vertices: int) -> np.ndarray:
+    """Planes with fewer than ``min_vertices`` vertices become unlabelled (-1)."""
+    labels = _numpy(labels, np.int64).copy()
+    sel = labels >= 0
+    if not sel.any():
+        return labels
+    counts = np.bincount(labels[sel])
+    small = counts < min_vertices
+    labels[sel & small[np.maximum(labels, 0)]] = -1
+    return labels
+
+
+def relabel_compact(labels) -> np.ndarray:
+    """Renumber planes 0..P-1 by vertex count, largest first (ties: lower old id first); -1 stays."""
+    labels = _numpy(labels, np.int64).copy()
+    sel = labels >= 0
+    if not sel.any():
+        return labels
+    ids, inv, counts = np.unique(labels[sel], return_inverse=True, return_counts=True)
+    order = np.lexsort((ids, -counts))
+    rank = np.empty(len(ids), dtype=np.int64)
+    rank[order] = np.arange(len(ids))
+    labels[sel] = rank[inv]
+    return labels
+
+
+def group_planes(points, normals, edges, method: str = "geometry", embeddings=None,
+                 params: GroupingParams | None = None,
+                 progress: ProgressCallback | None = None, device=None) -> np.ndarray:
+    """Group mesh vertices into planes: labels (V,) int64, 0..P-1 by size (largest first), -1 none.
+
+    ``points`` (V,3), ``normals`` (V,3) unit vertex normals, ``edges`` (E,2) mesh edges, and for
+    ``method="embedding"`` ``embeddings`` (V,C). Order (NOTES.md): sequential RANSAC -> merge ->
+    connected components -> propagation (embedding method; geometry only if
+    ``params.propagate_geometry``) -> planes under ``min_plane_vertices`` dropped -> compact ids.
+    ``progress(fraction, message)`` is told how far it is; ``device`` runs RANSAC (default CPU).
+    """
+    params = params or GroupingParams()
+    if method not in METHODS:
+        raise ValueError(f"unknown grouping method {method!r}; expected one of {METHODS}")
+    if method == "embedding" and embeddings is None:
+        raise ValueError("method='embedding' needs per-vertex embeddings")
+    pts = _numpy(points, np.float32).reshape(-1, 3)
+    nrm = _numpy(normals, np.float32).reshape(-1, 3)
+    if nrm.shape != pts.shape:
+        raise ValueError(f"normals {nrm.shape} do not match points {pts.shape}")
+    emb = None
+    if method == "embedding":
+        emb = _numpy(embeddings, np.float32).reshape(len(pts), -1)
+
+    def report(fraction: float, message: str) -> None:
+        if progress is not None:
+            progress(fraction, message)
+
+    report(0.0, "sequential RANSAC")
+    labels = sequential_ransac(pts, nrm, method, params, embeddings=emb, device=device,
+                               progress=lambda f, m: report(0.85 * f, m))
+    report(0.86, "merging planes")
+    labels = merge_planes(labels, pts, nrm, emb, method, params)
+    report(0.9, "splitting connected components")
+    labels = split_connected_components(labels, edges)
+    if method == "embedding":
+        report(0.94, "propagating labels")
+        labels = propagate_labels(labels, edges, emb, params.propagation_rounds)
+    elif params.propagate_geometry:
+        report(0.94, "propagating labels")
+        labels = propagate_labels(labels, edges, nrm, params.propagation_rounds)
+    labels = drop_small_planes(labels, params.min_plane_vertices)
+    labels = relabel_compact(labels)
+    report(1.0, f"{_plane_count(labels)} planes")
+    return labels
