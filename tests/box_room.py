@@ -51,7 +51,9 @@ def _slab_hits(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray, ins
 def render_depth(pose: np.ndarray) -> np.ndarray:
     """Z-depth (metres) of the room and table for one camera, shape (h, w)."""
     u, v = np.meshgrid(np.arange(SIZE[0]), np.arange(SIZE[1]))
-    rays_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    rays_cam = np.stack(
+        [(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1
+    )
     d = rays_cam @ pose[:3, :3].T
     o = np.broadcast_to(pose[:3, 3], d.shape)
     t = np.minimum(_slab_hits(o, d, np.zeros(3), ROOM, True),

@@ -36,7 +36,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--png", type=Path, help="also render the planes to this PNG")
     p.add_argument("--out", type=Path, help="worker result folder (default: the extension's)")
     p.add_argument("--method", default="airplanes",
-                   choices=("airplanes", "geometry", "airplanes-fused"), help="how planes are found")
+                   choices=("airplanes", "geometry", "airplanes-fused"),
+                   help="how planes are found")
     p.add_argument("--cues", default="default", choices=("default", "learned", "oracle"),
                    help="2-D plane cues of the AirPlanes method")
     p.add_argument("--worker-python", help="interpreter for the worker (needs torch etc.)")

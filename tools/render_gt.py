@@ -34,8 +34,9 @@ def gt_as_result(scene: Path, folder: Path) -> Path:
     pid = np.where(np.isin(pid, list(keep)), pid, -1)
     colors = plane_colors(max(keep) + 1 if keep else 0)
     rgb = (colors[np.maximum(pid, 0)] * 255).astype(np.uint8)
-    write_ply(folder / "planar_mesh.ply", v, f, {"red": rgb[:, 0], "green": rgb[:, 1],
-                                                 "blue": rgb[:, 2], "plane_id": pid.astype(np.int32)})
+    write_ply(folder / "planar_mesh.ply", v, f,
+              {"red": rgb[:, 0], "green": rgb[:, 1], "blue": rgb[:, 2],
+               "plane_id": pid.astype(np.int32)})
     out = [{**p, "color": colors[p["id"]].tolist(), "vertex_count": int((pid == p["id"]).sum())}
            for p in planes if p["id"] in keep]
     (folder / "planes.json").write_text(json.dumps(
@@ -49,7 +50,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--png", type=Path, required=True)
     p.add_argument("--blend", type=Path)
     p.add_argument("--samples", type=int, default=16)
-    p.add_argument("--result", action="store_true", help="the folder is a worker result, not a scene")
+    p.add_argument("--result", action="store_true",
+                   help="the folder is a worker result, not a scene")
     args = p.parse_args(argv)
     import bpy
     from headless import ensure_extension

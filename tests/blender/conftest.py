@@ -33,7 +33,8 @@ _VENV_PYTHON = REPO / ".venv" / ("Scripts/python.exe" if os.name == "nt" else "b
 if not os.environ.get("AIRPLANES_PYTHON") and _VENV_PYTHON.exists():
     os.environ["AIRPLANES_PYTHON"] = str(_VENV_PYTHON)
 if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))  # core.results.ply, to write result folders the way the worker does
+    # core.results.ply, to write result folders the way the worker does
+    sys.path.insert(0, str(REPO))
 
 bpy = pytest.importorskip("bpy")
 

@@ -27,10 +27,12 @@ def instance_ids(points: np.ndarray) -> np.ndarray:
     for k, (name, (n, d)) in enumerate(PLANES.items()):
         on = np.abs(points @ np.asarray(n, float) + d) < 2e-3
         if name == "table_top":
-            on &= (points[..., 0] >= 1.5) & (points[..., 0] <= 2.5) & (points[..., 1] >= 1.0) & (points[..., 1] <= 1.8)
+            on &= ((points[..., 0] >= 1.5) & (points[..., 0] <= 2.5)
+                   & (points[..., 1] >= 1.0) & (points[..., 1] <= 1.8))
         ids[on & (ids < 0)] = k
     poster = (np.abs(points[..., 0] - POSTER["x"]) < 2e-3) & (points[..., 1] >= POSTER["y"][0]) & \
-        (points[..., 1] <= POSTER["y"][1]) & (points[..., 2] >= POSTER["z"][0]) & (points[..., 2] <= POSTER["z"][1])
+        (points[..., 1] <= POSTER["y"][1]) & (points[..., 2] >= POSTER["z"][0]) & \
+        (points[..., 2] <= POSTER["z"][1])
     ids[poster] = len(PLANES)
     return ids
 
@@ -55,14 +57,15 @@ def wall_points(rng, k=200):
     poster = np.stack([np.full(k, 4.0), rng.uniform(1.1, 1.9, k), rng.uniform(1.1, 1.7, k)], 1)
     wall = np.stack([np.full(k, 4.0), rng.uniform(0.2, 0.8, k), rng.uniform(0.8, 2.0, k)], 1)
     floor = np.stack([rng.uniform(0.5, 3.5, k), rng.uniform(0.5, 2.5, k), np.zeros(k)], 1)
-    floor = floor[~((floor[:, 0] > 1.4) & (floor[:, 0] < 2.6) & (floor[:, 1] > 0.9) & (floor[:, 1] < 1.9))]
+    floor = floor[~((floor[:, 0] > 1.4) & (floor[:, 0] < 2.6)
+                    & (floor[:, 1] > 0.9) & (floor[:, 1] < 1.9))]
     return poster, wall, floor
 
 
 def _fit_box(box_frames, iterations=60, **kw):
     colors, depths, Ks, poses, masks = box_frames
-    params = AirplanesParams(mlp=MLPParams(offline_iterations=iterations, offline_frames=6, num_threads=1,
-                                           seed=0, **kw))
+    params = AirplanesParams(mlp=MLPParams(offline_iterations=iterations, offline_frames=6,
+                                           num_threads=1, seed=0, **kw))
     poster, wall, floor = wall_points(np.random.default_rng(0))
     verts = np.concatenate([poster, wall, floor]).astype(np.float32)
     timings, calls = {}, []
@@ -89,8 +92,8 @@ def test_oracle_embeddings_separate_planes_on_the_box_room(box_frames):
 @pytest.mark.xfail(strict=False, reason=(
     "known limitation: with the paper's loss (push term averaged over *all* push pairs, most of "
     "them already satisfied) a coplanar poster seen in 4 of 12 frames is not pushed off its wall "
-    "in a short offline fit; on 60 box-room keyframes it separated after 300 iterations x 16 frames, "
-    "not after 100 x 16 or 300 x 6"))
+    "in a short offline fit; on 60 box-room keyframes it separated after 300 iterations x 16 "
+    "frames, not after 100 x 16 or 300 x 6"))
 def test_oracle_embeddings_separate_a_poster_from_its_wall(box_frames):
     _, (ep, ew, _ef), _, _, _ = _fit_box(box_frames)
     assert np.linalg.norm(med(ep) - med(ew)) > 0.5
@@ -112,7 +115,8 @@ def test_training_samples_are_world_points_within_range(box_frames):
 
 def test_default_provider_end_to_end_and_fused_channels(box_frames):
     colors, depths, Ks, poses, _masks = box_frames
-    params = AirplanesParams(cue_width=128, mlp=MLPParams(offline_iterations=5, offline_frames=2, num_threads=1))
+    params = AirplanesParams(cue_width=128, mlp=MLPParams(offline_iterations=5, offline_frames=2,
+                                                          num_threads=1))
     provider = TrainingFreeCues()
     cues = compute_cues(colors[:3], depths[:3], Ks[:3], provider, params)
     assert cues.depths.shape == (3, 96, 128) and np.isclose(cues.Ks[0, 0, 0], K[0, 0] * 0.8)
@@ -122,7 +126,8 @@ def test_default_provider_end_to_end_and_fused_channels(box_frames):
     assert (chans[:, :, ~(depths[0] > 0)][0] == 0).all()
     lazy = fused_embedding_channels(None, depths[:3], None, provider, cues=cues, lazy=True)
     assert len(lazy) == 3 and np.array_equal(lazy[1], chans[1])
-    planar = fused_embedding_channels(None, depths[:3], None, provider, cues=cues, channels="planar")
+    planar = fused_embedding_channels(None, depths[:3], None, provider, cues=cues,
+                                      channels="planar")
     assert planar.shape == (3, 1, 120, 160) and np.array_equal(planar[:, 0], chans[:, 0])
     timings = {}
     emb = vertex_embeddings(None, None, None, poses[:3], np.zeros((10, 3)), provider, params,
@@ -132,4 +137,5 @@ def test_default_provider_end_to_end_and_fused_channels(box_frames):
         vertex_embeddings(None, None, None, poses[:3], np.zeros((1, 3)), provider,
                           AirplanesParams(schedule="fast"), cues=cues)
     with pytest.raises(ValueError, match="poses"):
-        vertex_embeddings(None, None, None, poses[:2], np.zeros((1, 3)), provider, params, cues=cues)
+        vertex_embeddings(None, None, None, poses[:2], np.zeros((1, 3)), provider, params,
+                          cues=cues)

@@ -69,7 +69,8 @@ def test_a_scene_another_run_finished_meanwhile_is_kept(tmp_path, monkeypatch):
     spec = SceneSpec(1000, "simple")
     final = scene_dir(tmp_path, "val", spec, False, None, [])
     script = ("import pathlib, sys\n"
-              "for d, tag in ((pathlib.Path(sys.argv[1]), 'ours'), (pathlib.Path(sys.argv[2]), 'theirs')):\n"
+              "for d, tag in ((pathlib.Path(sys.argv[1]), 'ours'), "
+              "(pathlib.Path(sys.argv[2]), 'theirs')):\n"
               "    (d / 'gt').mkdir(parents=True, exist_ok=True)\n"
               "    (d / 'camera-intrinsics.txt').write_text(tag)\n"
               "    (d / 'gt' / 'planes_mesh.ply').write_text(tag)\n")

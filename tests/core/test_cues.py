@@ -1,4 +1,7 @@
-"""2-D plane cue providers: normals, training-free segmentation, planar probability, oracle, learned."""
+"""2-D plane cue providers.
+
+Normals, training-free segmentation, planar probability, oracle, learned.
+"""
 
 from __future__ import annotations
 
@@ -276,7 +279,8 @@ def test_oracle_reads_scene_masks(tmp_path):
     from core.errors import CaptureError
 
     with pytest.raises(CaptureError, match="missing ground-truth instance mask"):
-        OracleCues.from_scene(tmp_path, ["frame-000001"])(np.zeros((H, W, 3)), plane_depth(WALL_N, WALL_D), K, index=0)
+        OracleCues.from_scene(tmp_path, ["frame-000001"])(
+            np.zeros((H, W, 3)), plane_depth(WALL_N, WALL_D), K, index=0)
 
 
 # -- learned ------------------------------------------------------------------------------
@@ -295,7 +299,8 @@ def test_learned_provider_with_a_random_model(tmp_path):
     cues = provider(np.random.default_rng(0).random((h, w, 3)), depth, kk)
     assert cues.planar_prob.shape == (h, w) and cues.embedding.shape == (h, w, 3)
     assert cues.normals.shape == (h, w, 3) and cues.valid.shape == (h, w)
-    assert (cues.planar_prob[:, :5] == 0).all() and 0 <= cues.planar_prob.min() <= cues.planar_prob.max() <= 1
+    assert ((cues.planar_prob[:, :5] == 0).all()
+            and 0 <= cues.planar_prob.min() <= cues.planar_prob.max() <= 1)
     # the loaded network is the saved one
     loaded = load_weights(path)
     for k, v in model.state_dict().items():
@@ -329,7 +334,8 @@ def test_learned_loader_refuses_bad_files(tmp_path):
                tmp_path / "missing.pt")
     with pytest.raises(WeightsError, match="missing head"):
         load_weights(tmp_path / "missing.pt")
-    torch.save({**base, "state_dict": {**state, "extra.weight": torch.zeros(1)}}, tmp_path / "extra.pt")
+    torch.save({**base, "state_dict": {**state, "extra.weight": torch.zeros(1)}},
+               tmp_path / "extra.pt")
     with pytest.raises(WeightsError, match="unexpected extra.weight"):
         load_weights(tmp_path / "extra.pt")
     bad = dict(state)

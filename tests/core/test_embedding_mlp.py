@@ -49,7 +49,8 @@ def test_pair_masks():
 def test_fast_loss_matches_autograd_reference():
     g = torch.Generator().manual_seed(0)
     x = torch.randint(0, 3, (3, 50, 3), generator=g).float()
-    n = torch.nn.functional.normalize(torch.randn(3, 50, 3, generator=g) + torch.tensor([0, 0, 2.0]), dim=-1)
+    n = torch.nn.functional.normalize(
+        torch.randn(3, 50, 3, generator=g) + torch.tensor([0, 0, 2.0]), dim=-1)
     pull, push = pair_masks(x, n)
     e = torch.randn(3, 50, 3, generator=g, requires_grad=True)
     fast = push_pull_loss(e, pull, push, 1.0)
@@ -75,8 +76,10 @@ def two_plane_frames(n_frames=8, pixels=3000, seed=0, codes=((0, 0, 0), (1, 0, 0
         floor = np.stack([rng.uniform(0.2, 2.5, k), rng.uniform(-1, 1, k), np.zeros(k)], 1)
         wall = np.stack([np.zeros(k), rng.uniform(-1, 1, k), rng.uniform(0.2, 2.0, k)], 1)
         pts = np.concatenate([floor, wall]).astype(np.float32)
-        emb = np.concatenate([np.tile(codes[0], (k, 1)), np.tile(codes[1], (k, 1))]).astype(np.float32)
-        nrm = np.concatenate([np.tile([0, -1.0, 0], (k, 1)), np.tile([0, 0, -1.0], (k, 1))]).astype(np.float32)
+        emb = np.concatenate([np.tile(codes[0], (k, 1)),
+                              np.tile(codes[1], (k, 1))]).astype(np.float32)
+        nrm = np.concatenate([np.tile([0, -1.0, 0], (k, 1)),
+                              np.tile([0, 0, -1.0], (k, 1))]).astype(np.float32)
         frames.append(KeyframeSamples(pts, emb, nrm))
     return frames
 
@@ -89,7 +92,8 @@ def fresh_points(seed=1, k=300):
 
 
 def test_mlp_separates_two_planes_and_is_deterministic():
-    params = MLPParams(offline_iterations=30, offline_frames=4, pixels_per_frame=200, seed=3, num_threads=1)
+    params = MLPParams(offline_iterations=30, offline_frames=4, pixels_per_frame=200, seed=3,
+                       num_threads=1)
     frames = two_plane_frames()
     trainer = fit_offline(frames, params)
     floor, wall = fresh_points()  # not the training pixels
@@ -102,7 +106,8 @@ def test_mlp_separates_two_planes_and_is_deterministic():
     assert between.min() > 0.5
     again = fit_offline(two_plane_frames(), params)
     assert np.array_equal(again.embed(floor), ef)
-    other = fit_offline(two_plane_frames(), MLPParams(offline_iterations=2, offline_frames=4, seed=4))
+    other = fit_offline(two_plane_frames(),
+                        MLPParams(offline_iterations=2, offline_frames=4, seed=4))
     assert not np.array_equal(other.embed(floor), ef)
 
 
@@ -111,12 +116,14 @@ def test_mlp_separates_coplanar_regions_by_their_cues():
     rng = np.random.default_rng(0)
     frames = []
     for _ in range(6):
-        pts = np.stack([rng.uniform(-1, 1, 2000), rng.uniform(-1, 1, 2000), np.zeros(2000)], 1).astype(np.float32)
+        pts = np.stack(
+            [rng.uniform(-1, 1, 2000), rng.uniform(-1, 1, 2000), np.zeros(2000)], 1
+        ).astype(np.float32)
         emb = np.where(pts[:, :1] < 0, 0.0, 1.0) * np.array([[1.0, 0, 0]], np.float32)
         nrm = np.tile([0, 0, -1.0], (2000, 1)).astype(np.float32)
         frames.append(KeyframeSamples(pts, emb.astype(np.float32), nrm))
-    trainer = fit_offline(frames, MLPParams(offline_iterations=40, offline_frames=6, pixels_per_frame=200,
-                                            seed=0, num_threads=1))
+    trainer = fit_offline(frames, MLPParams(offline_iterations=40, offline_frames=6,
+                                            pixels_per_frame=200, seed=0, num_threads=1))
     g = np.random.default_rng(5)
     left = np.stack([g.uniform(-0.9, -0.15, 200), g.uniform(-0.9, 0.9, 200), np.zeros(200)], 1)
     right = left * np.array([-1, 1, 1])
@@ -150,7 +157,8 @@ def test_buffer_limits_and_errors():
     trainer = EmbeddingTrainer(p)
     trainer.add_keyframe(np.zeros((500, 3)), np.zeros((500, 3)), np.tile([0, 0, 1.0], (500, 1)))
     assert trainer.counts == [64]
-    trainer.add_keyframe(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))  # empty: kept, never drawn
+    # empty: kept, never drawn
+    trainer.add_keyframe(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
     assert np.isfinite(trainer.step_on([0, 1])) and np.isnan(trainer.step_on([1]))
     with pytest.raises(ValueError, match="channels"):
         trainer.add_keyframe(np.zeros((5, 3)), np.zeros((5, 2)), np.zeros((5, 3)))

@@ -1,4 +1,7 @@
-"""Plane grouping (core/planes/grouping.py) on analytic meshes: a box room with a table, posters, etc."""
+"""Plane grouping (core/planes/grouping.py) on analytic meshes.
+
+A box room with a table, posters, etc.
+"""
 
 from __future__ import annotations
 
@@ -189,7 +192,7 @@ def test_geometry_deterministic(room):
 
 
 def test_exact_scoring_agrees(room):
-    """The paper-exact scoring (every hypothesis on every remaining vertex) finds the same planes."""
+    """Paper-exact scoring (every hypothesis on every remaining vertex) finds the same planes."""
     params = GroupingParams(score_stages=())
     labels = group_planes(room["points"], room["normals"], room["edges"], params=params)
     assert labels.max() + 1 == 7
@@ -411,7 +414,8 @@ def test_stop_test_is_exact_despite_sampled_scoring():
     labels = sequential_ransac(pts, nrm, "geometry", params)
     assert labels.max() == 0 and (labels[5000:] == 0).sum() >= 100
     # the same hypotheses scored exactly from the start pick the same plane
-    exact = sequential_ransac(pts, nrm, "geometry", GroupingParams(score_stages=(), hypotheses=2000))
+    exact = sequential_ransac(pts, nrm, "geometry",
+                              GroupingParams(score_stages=(), hypotheses=2000))
     np.testing.assert_array_equal(labels, exact)
 
 
@@ -436,7 +440,8 @@ def test_degenerate_vertices_stay_unlabelled(room):
     nrm[1::50] = np.nan
     pts[2::50] = np.inf
     labels = group_planes(pts, nrm, room["edges"])
-    assert np.all(labels[::50] == -1) and np.all(labels[1::50] == -1) and np.all(labels[2::50] == -1)
+    assert (np.all(labels[::50] == -1) and np.all(labels[1::50] == -1)
+            and np.all(labels[2::50] == -1))
     assert labels.max() + 1 == 7
     emb = np.zeros((len(pts), 3), np.float32)
     emb[3::50] = np.nan

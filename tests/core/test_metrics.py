@@ -81,7 +81,9 @@ def test_segmentation_covering_of_a_small_case():
     gt, pred = [0, 0, 0, 1, 1, 1], [0, 1, 1, 1, 1, 1]
     assert segmentation_covering(gt, pred) == pytest.approx((7 / 15 + 5 / 9) / 2, abs=1e-12)
     # VOI by hand: H(G,P) over cells 1,2,3 of 6; H(G) = ln 2; H(P) over 1,5 of 6.
-    h = lambda *c: -sum(x / 6 * math.log(x / 6) for x in c)
+    def h(*c):
+        return -sum(x / 6 * math.log(x / 6) for x in c)
+
     assert variation_of_information(gt, pred) == pytest.approx(
         2 * h(1, 2, 3) - h(3, 3) - h(1, 5), abs=1e-12)
 

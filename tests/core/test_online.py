@@ -1,4 +1,7 @@
-"""Online mode (core/online): mean-shift, stable ids, growing TSDF, and real ``--online`` worker runs."""
+"""Online mode (core/online).
+
+Mean-shift, stable ids, growing TSDF, and real ``--online`` worker runs.
+"""
 
 from __future__ import annotations
 
@@ -91,7 +94,8 @@ def test_grow_volume_keeps_fused_voxels():
 
 def _worker(repo_root, *args) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "core", "reconstruct", *map(str, args)],
-                            cwd=repo_root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=repo_root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
 
 
 def _lines(proc: subprocess.Popen, on_line=None) -> list[dict]:
@@ -208,7 +212,8 @@ def test_bad_frames_give_clear_errors(repo_root, box_room_capture, tmp_path):
 
 
 def test_online_needs_the_airplanes_method(repo_root, box_room_capture, tmp_path):
-    proc = _worker(repo_root, box_room_capture, "--out", tmp_path, "--online", "--method", "geometry")
+    proc = _worker(repo_root, box_room_capture, "--out", tmp_path, "--online",
+                   "--method", "geometry")
     proc.wait(timeout=60)
     assert proc.returncode == 2 and "--online needs --method airplanes" in proc.stderr.read()
 

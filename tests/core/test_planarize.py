@@ -34,7 +34,8 @@ def corner_mesh(noise=0.003, seed=0):
     normals[len(fv):] = (0, 1, 0)
     normals = normals + rng.normal(0, 0.03, normals.shape)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    labels = np.concatenate([np.zeros(len(fv), dtype=np.int64), np.ones(keep.sum(), dtype=np.int64)])
+    labels = np.concatenate([np.zeros(len(fv), dtype=np.int64),
+                             np.ones(keep.sum(), dtype=np.int64)])
     edge_row = np.isclose(verts[:, 1], 0) & np.isclose(verts[:, 2], 0)
     labels[edge_row] = -1
     verts = verts + rng.normal(0, noise, verts.shape)

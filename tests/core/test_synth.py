@@ -1,4 +1,4 @@
-"""The synthetic scene generator: geometry, ground truth, sensor model, determinism, Cycles alignment.
+"""Synthetic scene generator: geometry, ground truth, sensor model, determinism, Cycles alignment.
 
 Scenes here are tiny (a few frames at 64x48 or so, coarse GT spacing) so the file runs in seconds;
 one test renders with the real bpy Cycles.
@@ -53,7 +53,8 @@ def _box_room(wall_mat_color=(0.5, 0.5, 0.5)):
     glow = b.material("glow", {"type": "plain", "color": (1.0, 1.0, 1.0), "amp": 0.0}, emission=1.0)
     B.room_shell(b, None, plain, plain, plain)
     wall = next(w for w in b.walls if np.allclose(w.n, [-1, 0, 0]))
-    poster = b.rect(wall.point(0.9, 0.8, 0.006), wall.u * 0.7, B.UP * 0.9, b.new_plane("poster"), glow)
+    poster = b.rect(wall.point(0.9, 0.8, 0.006), wall.u * 0.7, B.UP * 0.9, b.new_plane("poster"),
+                    glow)
     b.prim("ellipsoid", (3.0, 0.9, 1.0), np.eye(3) * 0.2, glow, "sphere")
     B.finish_walls(b)
     return b.scene, wall, poster
@@ -77,7 +78,8 @@ def test_depth_is_analytic_for_a_wall_and_the_floor():
     o = np.array([1.0, 1.1, 1.2])
     hits = cast(geom, K, _pose(o, 0.0), SMALL, shading=True)  # looking along +x at the x = 4 wall
     walls = np.array([scene.rects[s].kind == "wall" and abs(scene.rects[s].normal[0] + 1) < 1e-9
-                      if 0 <= s < len(scene.rects) else False for s in hits.surface.ravel()]).reshape(hits.surface.shape)
+                      if 0 <= s < len(scene.rects) else False
+                      for s in hits.surface.ravel()]).reshape(hits.surface.shape)
     assert walls.sum() > 500
     # A fronto-parallel wall 3 m ahead has z-depth 3 m at every pixel that sees it.
     np.testing.assert_allclose(hits.depth[walls], 3.0, atol=1e-9)
@@ -132,8 +134,9 @@ def test_hard_cases_are_present():
     kinds = set()
     for preset in ("living", "office", "bedroom", "lshape"):
         kinds |= set(build_scene(preset, 1, np.random.default_rng(1)).plane_kinds)
-    for k in ("door", "window", "poster", "frame", "picture", "whiteboard", "tv", "table_top", "shelf",
-              "cabinet_face", "desk", "bed", "box_face", "step", "platform", "wall", "floor", "ceiling"):
+    for k in ("door", "window", "poster", "frame", "picture", "whiteboard", "tv", "table_top",
+              "shelf", "cabinet_face", "desk", "bed", "box_face", "step", "platform", "wall",
+              "floor", "ceiling"):
         assert k in kinds, k
 
 
@@ -162,7 +165,8 @@ def test_capture_reads_back_with_rigid_poses(noisy_scene):
 
 
 def test_instance_masks_agree_with_depth_and_planes(noisy_scene):
-    planes = {p["id"]: p for p in json.loads((noisy_scene / "gt" / "planes.json").read_text())["planes"]}
+    planes = {p["id"]: p
+              for p in json.loads((noisy_scene / "gt" / "planes.json").read_text())["planes"]}
     K = np.loadtxt(noisy_scene / "camera-intrinsics.txt")
     u, v = np.meshgrid(np.arange(SMALL[0]), np.arange(SMALL[1]))
     checked = 0
@@ -207,7 +211,8 @@ def test_posters_are_separate_planes_just_proud_of_their_wall():
     assert flat
     for p in flat:
         n = np.array(p["normal"])
-        wall = max(walls, key=lambda w: np.dot(w["normal"], n) - 10 * abs(w["offset"] - p["offset"]))
+        wall = max(walls,
+                   key=lambda w: np.dot(w["normal"], n) - 10 * abs(w["offset"] - p["offset"]))
         assert np.dot(wall["normal"], n) == pytest.approx(1.0)
         gap = wall["offset"] - p["offset"]  # n . x + d = 0 with n into the room
         assert 0.003 - 1e-9 <= gap <= 0.012 + 1e-9, (p["kind"], gap)
@@ -276,12 +281,14 @@ def test_same_seed_gives_identical_files(tmp_path):
     for out in (a, b):
         generate_scene(out, seed=11, preset="default", frames=4, size=SMALL, depth_noise=True,
                        renderer="raster", gt_spacing=0.1)
-    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file() and p.name != "report.json")
+    files = sorted(p.relative_to(a) for p in a.rglob("*")
+                   if p.is_file() and p.name != "report.json")
     assert len(files) > 4 * 4
     for rel in files:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     c = tmp_path / "c"
-    generate_scene(c, seed=12, preset="default", frames=4, size=SMALL, renderer="raster", gt_spacing=0.1)
+    generate_scene(c, seed=12, preset="default", frames=4, size=SMALL, renderer="raster",
+                   gt_spacing=0.1)
     assert (c / "gt" / "planes.json").read_bytes() != (a / "gt" / "planes.json").read_bytes()
 
 
@@ -293,8 +300,8 @@ def test_failed_run_leaves_nothing(tmp_path, monkeypatch):
 
     monkeypatch.setattr(G, "write_ply", boom)
     with pytest.raises(RuntimeError):
-        generate_scene(tmp_path / "scene", seed=1, preset="simple", frames=3, size=SMALL, renderer="raster",
-                       gt_spacing=0.1)
+        generate_scene(tmp_path / "scene", seed=1, preset="simple", frames=3, size=SMALL,
+                       renderer="raster", gt_spacing=0.1)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -305,7 +312,8 @@ def test_cli_writes_a_scene_and_refuses_other_folders(tmp_path, capsys):
     assert synth_main(args) == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert report["complete"] and report["frames"] == 3
-    assert (out / "frame-000002.color.jpg").is_file() and (out / "gt" / "instances" / "frame-000000.png").is_file()
+    assert ((out / "frame-000002.color.jpg").is_file()
+            and (out / "gt" / "instances" / "frame-000000.png").is_file())
     assert not (out / "gt" / "depth_clean").exists()
     assert synth_main(args) == 0  # replaces its own earlier scene
     other = tmp_path / "other"
@@ -318,8 +326,8 @@ def test_cli_writes_a_scene_and_refuses_other_folders(tmp_path, capsys):
 
 
 def test_core_never_imports_bpy():
-    hits = subprocess.run(["git", "grep", "-nE", r"^\s*(import bpy|from bpy)", "--", "core/"], cwd=REPO,
-                          capture_output=True, text=True).stdout
+    hits = subprocess.run(["git", "grep", "-nE", r"^\s*(import bpy|from bpy)", "--", "core/"],
+                          cwd=REPO, capture_output=True, text=True).stdout
     assert hits == ""
 
 
@@ -339,8 +347,10 @@ def test_cycles_edges_match_the_ray_cast_masks_and_repeat(tmp_path):
     K = np.array([[48.0, 0, W / 2 - 0.5 + 4.0], [0, 48.0, H / 2 - 0.5 - 3.0], [0, 0, 1]])
     P = _pose((1.0, 1.4, 1.3), 0.1, np.deg2rad(5), np.deg2rad(8))
     hits = cast(Geometry(scene), K, P, SMALL, shading=False)
-    seconds, cpu = render_cycles(scene, K, P[None], ["frame-000000"], SMALL, tmp_path, samples=4, seed=0)
-    img = srgb_to_linear(_read(tmp_path / "frame-000000.color.png")[:, :, ::-1] / 255.0).mean(axis=2)
+    seconds, cpu = render_cycles(scene, K, P[None], ["frame-000000"], SMALL, tmp_path, samples=4,
+                                 seed=0)
+    img = srgb_to_linear(
+        _read(tmp_path / "frame-000000.color.png")[:, :, ::-1] / 255.0).mean(axis=2)
     lit = img > 0.5
     poster_idx = next(i for i, r in enumerate(scene.rects) if r is poster)
     for mask in (hits.surface == poster_idx, hits.surface == len(scene.rects)):
@@ -359,4 +369,5 @@ def test_cycles_edges_match_the_ray_cast_masks_and_repeat(tmp_path):
     again = tmp_path / "again"
     again.mkdir()
     render_cycles(scene, K, P[None], ["frame-000000"], SMALL, again, samples=4, seed=0)
-    assert (again / "frame-000000.color.png").read_bytes() == (tmp_path / "frame-000000.color.png").read_bytes()
+    assert ((again / "frame-000000.color.png").read_bytes()
+            == (tmp_path / "frame-000000.color.png").read_bytes())

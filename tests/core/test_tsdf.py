@@ -1,4 +1,4 @@
-"""TSDF fusion (core/fusion/tsdf.py) on analytic depth of planes, against a naive dense reference."""
+"""TSDF fusion (core/fusion/tsdf.py) on analytic plane depth, against a naive dense reference."""
 
 from __future__ import annotations
 

@@ -50,7 +50,8 @@ def _match_planes(planes):
 
 
 def test_airplanes_method_finds_the_box_room_planes(repo_root, box_room_capture, tmp_path):
-    proc, lines = run_worker(repo_root, box_room_capture, "--out", tmp_path, "--method", "airplanes")
+    proc, lines = run_worker(repo_root, box_room_capture, "--out", tmp_path, "--method",
+                             "airplanes")
     assert proc.returncode == 0, proc.stderr[-3000:]
     planes = json.loads((tmp_path / "planes.json").read_text())["planes"]
     seen = _match_planes([p for p in planes if p["area"] > 0.2])
