@@ -18,6 +18,7 @@ import os
 import bpy
 
 from .compat import set_base_color
+from .plane_objects import remove_plane_object
 from .result_data import PLANES_JSON, ResultError, read_result
 from .result_import import (
     add_embedding_colors,
@@ -77,13 +78,13 @@ class LivePlanes:
                 self._replace(obj, plane)
             self.objects[track][TRACK_ID] = track
         for track in [t for t in self.objects if t not in seen]:
-            self._remove_object(self.objects.pop(track))
+            remove_plane_object(self.objects.pop(track))
         self.updates += 1
 
     def discard(self) -> None:
         """Remove every object, mesh, material, collection and frame this made."""
         for obj in list(self.objects.values()):
-            self._remove_object(obj)
+            remove_plane_object(obj)
         self.objects.clear()
         for blocks, block in reversed(self._own):  # the frame empty before its collection
             _remove(blocks, block)
@@ -123,17 +124,3 @@ class LivePlanes:
         obj.location = plane.centroid
         obj.color = plane_rgba(plane)
         set_plane_properties(obj, plane)
-
-    @staticmethod
-    def _remove_object(obj: bpy.types.Object) -> None:
-        try:
-            mesh = obj.data
-            materials = list(mesh.materials) if mesh is not None else []
-        except ReferenceError:
-            return
-        _remove(bpy.data.objects, obj)
-        if mesh is not None:
-            _remove(bpy.data.meshes, mesh)
-        for material in materials:
-            if material is not None and material.users == 0:
-                _remove(bpy.data.materials, material)

@@ -23,6 +23,7 @@ from .plane_objects import (
     plane_of,
     polygons,
     project_onto_plane,
+    remove_plane_object,
     store_plane,
     transform_points,
     world_plane,
@@ -64,7 +65,7 @@ def merge_planes(objects: list[bpy.types.Object]) -> bpy.types.Object:
                 np.concatenate(loops), normal, offset)
     target[CLEAN] = False  # clean parts side by side: trace the union's outline again
     for obj in objects[1:]:
-        _remove_object(obj)
+        remove_plane_object(obj)
     return target
 
 
@@ -185,13 +186,6 @@ def _copy_plane(obj: bpy.types.Object, plane_id: int) -> bpy.types.Object:
     return new
 
 
-def _remove_object(obj: bpy.types.Object) -> None:
-    mesh = obj.data
-    bpy.data.objects.remove(obj)
-    if mesh.users == 0:
-        bpy.data.meshes.remove(mesh)
-
-
 def set_color(obj: bpy.types.Object, rgb: tuple[float, float, float]) -> None:
     """The plane's colour in Solid view (object colour) and renders (its own material)."""
     rgba = (*[float(c) for c in rgb[:3]], 1.0)
@@ -257,6 +251,6 @@ def delete_small(objects: list[bpy.types.Object], min_area: float) -> int:
     """Remove the planes of ``objects`` whose area is under ``min_area``; returns how many."""
     small = [o for o in objects if float(o.get("area", 0.0)) < min_area]
     for obj in small:
-        _remove_object(obj)
+        remove_plane_object(obj)
     return len(small)
 

@@ -173,3 +173,19 @@ def triangle_slots(mesh: bpy.types.Mesh) -> np.ndarray:
     slots = np.empty(len(mesh.loop_triangles), np.int32)
     mesh.loop_triangles.foreach_get("material_index", slots)
     return slots
+
+
+def remove_plane_object(obj: bpy.types.Object) -> None:
+    """Delete a plane object with its mesh and materials once nothing else uses them; an object
+    that is already gone (the user deleted it) is skipped."""
+    try:
+        mesh = obj.data
+        materials = list(mesh.materials) if mesh is not None else []
+        bpy.data.objects.remove(obj)
+    except (ReferenceError, RuntimeError):
+        return
+    if mesh is not None and mesh.users == 0:
+        bpy.data.meshes.remove(mesh)
+    for material in materials:
+        if material is not None and material.users == 0:
+            bpy.data.materials.remove(material)

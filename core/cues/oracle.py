@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from ..errors import CaptureError
+from ..imageio import read_image
 from .base import PlaneCues, check_inputs, lattice_codes
 from .normals import normals_from_depth
 
@@ -25,12 +26,8 @@ MaskSource = Callable[[int], np.ndarray]
 
 def read_instance_mask(path: Path) -> np.ndarray:
     """(H, W) int64 plane ids (-1 = none) from a uint16 ``plane id + 1`` PNG."""
-    path = Path(path)
-    if not path.is_file():
-        raise CaptureError(f"missing ground-truth instance mask: {path}")
-    data = np.fromfile(str(path), dtype=np.uint8)
-    raw = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if raw is None or raw.ndim != 2:
+    raw = read_image(path, cv2.IMREAD_UNCHANGED, "ground-truth instance mask")
+    if raw.ndim != 2:
         raise CaptureError(f"{path}: not a single-channel instance mask")
     return raw.astype(np.int64) - 1
 

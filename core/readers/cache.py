@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from ..errors import CaptureError
+from ..imageio import read_image
 
 
 def cache_root() -> Path:
@@ -132,7 +133,5 @@ def exr_depth_tiffs(cache: Path, sources: list[Path]) -> list[Path]:
 
 
 def _decode_exr(path: Path) -> np.ndarray:
-    d = cv2.imdecode(np.fromfile(str(path), dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    if d is None:
-        raise CaptureError(f"unreadable or corrupt depth image: {path}")
+    d = read_image(path, cv2.IMREAD_UNCHANGED, "depth image")
     return d[..., 0] if d.ndim == 3 else d

@@ -10,10 +10,10 @@ import json
 import re
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..errors import CaptureError
+from ..imageio import read_image
 
 # OpenGL / ARKit / nerfstudio camera axes (x right, y up, z backward) -> OpenCV (x right, y down,
 # z forward): flip the camera's y and z axes, i.e. right-multiply camera-to-world by this.
@@ -116,10 +116,7 @@ def image_size(path: Path) -> tuple[int, int]:
             return im.size
     except Exception:  # noqa: BLE001 - any failure falls back to a full decode
         pass
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise CaptureError(f"unreadable or corrupt image: {path}")
+    image = read_image(path)
     return image.shape[1], image.shape[0]
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..capture import Frame
 from ..errors import CaptureError
+from ..imageio import read_image
 from .cache import derived_path, write_image
 
 
@@ -49,14 +50,6 @@ def _maps(K: np.ndarray, size: tuple[int, int], dist: Distortion):
     raise CaptureError(f"unsupported lens model {dist.model!r}")
 
 
-def _read(path: Path) -> np.ndarray:
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise CaptureError(f"unreadable or corrupt image: {path}")
-    return image
-
-
 class Undistorter:
     """Undistorts frames into ``cache``, computing each remap once per (K, size, distortion)."""
 
@@ -75,7 +68,7 @@ class Undistorter:
         out = derived_path(self.cache, f"undistorted-{kind}", source, suffix, params)
         if out.is_file():
             return out
-        image = _read(source)
+        image = read_image(source)
         if image.shape[1::-1] != tuple(size):
             raise CaptureError(
                 f"{source}: image is {image.shape[1]}x{image.shape[0]} but the capture says "

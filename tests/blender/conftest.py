@@ -97,13 +97,12 @@ def _worker_python() -> str:
 
 @pytest.fixture(scope="session")
 def worker_python() -> str:
-    """The interpreter with the worker's dependencies; skips when there is none yet."""
-    if not (REPO / "core" / "reconstruct_cli.py").exists():
-        pytest.skip("the worker (core/cli/reconstruct.py) is not written yet")
+    """The interpreter with the worker's dependencies (a missing one fails the test: these tests
+    exist to run the real worker)."""
     probe = subprocess.run([_worker_python(), "-c", "import torch, skimage, cv2, scipy"],
                            capture_output=True, text=True)
     if probe.returncode != 0:
-        pytest.skip(f"{_worker_python()} lacks the worker's dependencies: set AIRPLANES_PYTHON")
+        pytest.fail(f"{_worker_python()} lacks the worker's dependencies: set AIRPLANES_PYTHON")
     return _worker_python()
 
 

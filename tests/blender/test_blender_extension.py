@@ -26,7 +26,7 @@ def test_zip_holds_the_extension_and_nothing_else(extension_zip):
     assert {"blender_manifest.toml", "__init__.py", "core", "airplanes_blender",
             "operators"} <= top
     assert not top & {"tests", "tools", "docs", "dist", ".venv", ".venv-bpy42", ".git", ".ci",
-                      "README.md", "requirements.txt", "pyproject.toml"}
+                      "lab", "samples", "README.md", "requirements.txt", "pyproject.toml"}
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
     assert "core/results/ply.py" in names and "airplanes_blender/job_runner.py" in names
 

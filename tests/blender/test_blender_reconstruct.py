@@ -28,12 +28,6 @@ def capture(request) -> Path:
     return request.getfixturevalue("box_room_capture")
 
 
-def _skip_if_worker_incomplete(message: str) -> None:
-    # While the pipeline's stage modules are still being written the worker fails importing them.
-    if "No module named 'core." in message:
-        pytest.skip(f"the worker is not complete yet: {message.strip()}")
-
-
 def test_reconstruct_needs_a_capture(counts):
     before = counts()
     with pytest.raises(RuntimeError, match="no capture set"):
@@ -63,7 +57,6 @@ def test_worker_error_is_reported_and_scene_unchanged(worker_python, tmp_path, c
     before = counts()
     with pytest.raises(RuntimeError) as failure:
         bpy.ops.airplanes.reconstruct(capture=str(not_a_capture), output_dir=str(out))
-    _skip_if_worker_incomplete(str(failure.value))
     assert "AirPlanes:" in str(failure.value) and "not a capture" in str(failure.value)
     settings = bpy.context.scene.airplanes
     assert settings.status == "FAILED" and "not a capture" in settings.message
@@ -77,11 +70,7 @@ def test_reconstruct_end_to_end(capture, tmp_path, counts):
     settings.capture_path = str(capture)
     settings.output_dir = str(out)
     before = counts()
-    try:
-        result = bpy.ops.airplanes.reconstruct()
-    except RuntimeError as exc:
-        _skip_if_worker_incomplete(str(exc))
-        raise
+    result = bpy.ops.airplanes.reconstruct()
     assert result == {"FINISHED"}
     assert settings.status == "DONE" and settings.progress == 1.0
     assert "planes" in settings.summary
@@ -128,8 +117,6 @@ def test_cancel_stops_the_real_worker(ext, capture, tmp_path, counts):
     deadline = time.monotonic() + 60
     while job.running and not job.stage and time.monotonic() < deadline:
         job.poll(timeout=0.1)
-    if job.result is not None:
-        _skip_if_worker_incomplete(job.result.message)
     assert job.running, "the worker ended before it could be cancelled"
     assert bpy.ops.airplanes.cancel() == {"FINISHED"}
     assert job.result.status == "cancelled"
@@ -159,8 +146,6 @@ def test_headless_script_writes_blend_and_png(capture, worker_python, tmp_path):
                           "--blend", str(blend), "--png", str(png), "--out", str(tmp_path / "r"),
                           "--resolution", "96", "72", "--samples", "2"],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    if run.returncode != 0:
-        _skip_if_worker_incomplete(run.stderr)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert struct.unpack(">II", png.read_bytes()[16:24]) == (96, 72)
     bpy.ops.wm.open_mainfile(filepath=str(blend))
@@ -174,11 +159,7 @@ def test_planes_join_the_imported_capture_cameras(capture, tmp_path):
     settings = bpy.context.scene.airplanes
     assert settings.capture_path == str(capture)  # Reconstruct runs on the imported capture
     settings.method, settings.output_dir = "geometry", str(tmp_path / "result")
-    try:
-        assert bpy.ops.airplanes.reconstruct() == {"FINISHED"}
-    except RuntimeError as exc:
-        _skip_if_worker_incomplete(str(exc))
-        raise
+    assert bpy.ops.airplanes.reconstruct() == {"FINISHED"}
     cameras = [o for o in bpy.data.objects if o.type == "CAMERA"]
     planes = [o for o in bpy.data.objects if o.type == "MESH"]
     frames = {o.parent for o in cameras}
