@@ -14,6 +14,7 @@ import dataclasses
 import bpy
 
 from ..core.config import (
+    PANEL_FIELDS,
     PAPER_PLANAR_THRESHOLD,
     ReconstructionConfig,
     config_fields,
@@ -22,10 +23,7 @@ from ..core.config import (
     field_type,
 )
 
-# The config fields a person sets in the panel; every other field keeps the worker's default.
-CONFIG_PROPERTIES = ("method", "cues", "weights", "up", "scale", "depth", "planar_threshold",
-                     "voxel_size", "max_depth", "max_keyframes", "keyframe_translation",
-                     "keyframe_rotation", "online", "online_every")
+CONFIG_PROPERTIES = PANEL_FIELDS
 # Fields whose default is "unset" (None): the property holds the value used when it is set.
 UNSET_VALUES = {"planar_threshold": PAPER_PLANAR_THRESHOLD}
 
@@ -89,7 +87,8 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
                      "capture in the extension's user folder"))
     planar_mask: bpy.props.EnumProperty(
         name="Planar Mask", items=PLANAR_MASK_ITEMS, default="auto",
-        description="AirPlanes methods: leave clutter (what is unlikely to be planar) out of the mesh")
+        description="AirPlanes methods: leave clutter (what is unlikely to be planar) out of the "
+                    "mesh")
     one_mesh: bpy.props.BoolProperty(
         name="One Mesh", default=False,
         description=("Import a result as one mesh with a material slot per plane instead of one "
@@ -111,6 +110,14 @@ class AirPlanesSettings(bpy.types.PropertyGroup):
         if self.planar_mask == "auto":
             values["planar_threshold"] = None
         return ReconstructionConfig(**values)
+
+    def set_config(self, config: ReconstructionConfig) -> None:
+        """Show ``config``'s values in the panel (the inverse of :meth:`config`)."""
+        for name in CONFIG_PROPERTIES:
+            value = getattr(config, name)
+            if value is not None:
+                setattr(self, name, value)
+        self.planar_mask = "auto" if config.planar_threshold is None else "custom"
 
 
 def _value(v):

@@ -80,6 +80,12 @@ DEVICE_CHOICES = _choices(
     ("cpu", "CPU", "the CPU"), ("cuda", "CUDA", "the first CUDA GPU"),
 )
 
+# The fields a person sets in the Blender panel (and tools/headless.py); every other field keeps
+# its default there, and is a worker flag only.
+PANEL_FIELDS = ("method", "cues", "weights", "up", "scale", "depth", "planar_threshold",
+                "voxel_size", "max_depth", "max_keyframes", "keyframe_translation",
+                "keyframe_rotation", "online", "online_every")
+
 METHODS = tuple(c[0] for c in METHOD_CHOICES)
 CUES = tuple(c[0] for c in CUE_CHOICES)
 UP_AXES = tuple(c[0] for c in UP_CHOICES)

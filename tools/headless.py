@@ -35,11 +35,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--blend", type=Path, required=True, help=".blend file to write")
     p.add_argument("--png", type=Path, help="also render the planes to this PNG")
     p.add_argument("--out", type=Path, help="worker result folder (default: the extension's)")
-    p.add_argument("--method", default="airplanes",
-                   choices=("airplanes", "geometry", "airplanes-fused"),
-                   help="how planes are found")
-    p.add_argument("--cues", default="default", choices=("default", "learned", "oracle"),
-                   help="2-D plane cues of the AirPlanes method")
     p.add_argument("--worker-python", help="interpreter for the worker (needs torch etc.)")
     p.add_argument("--clean", action="store_true",
                    help="simplify every plane into clean polygons and close the gaps between "
@@ -51,6 +46,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--save-preferences", action="store_true",
                    help="save Blender's preferences so the extension stays enabled, with the "
                         "worker's Python as its preference")
+    # The panel's reconstruction options, as the worker names and checks them (core/config.py).
+    sys.path.insert(0, str(REPO))
+    from core.cli.reconstruct import add_config_arguments
+    from core.config import PANEL_FIELDS
+
+    add_config_arguments(p, PANEL_FIELDS)
     return p.parse_args(argv)
 
 
@@ -95,8 +96,10 @@ def main(argv: list[str]) -> int:
         bpy.ops.wm.save_userpref()
     batch = importlib.import_module(f"{package.__name__}.airplanes_blender.batch")
     bpy.ops.wm.read_homefile(use_empty=True)
-    settings = bpy.context.scene.airplanes
-    settings.method, settings.cues = args.method, args.cues
+    from core.config import PANEL_FIELDS, ReconstructionConfig
+
+    bpy.context.scene.airplanes.set_config(ReconstructionConfig(
+        **{name: getattr(args, name) for name in PANEL_FIELDS}))
     try:
         done = batch.run(args.capture.resolve(), args.blend, png=args.png, output_dir=args.out,
                          samples=args.samples, resolution=tuple(args.resolution),

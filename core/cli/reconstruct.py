@@ -74,11 +74,15 @@ def _help(f: dataclasses.Field, default: object) -> str:
     return f"{text} ({extra})" if extra else text
 
 
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """One argument per config field, grouped by stage, named and checked as the field says."""
+def add_config_arguments(parser: argparse.ArgumentParser,
+                         names: tuple[str, ...] | None = None) -> None:
+    """One argument per config field (or per field in ``names``), grouped by stage, named and
+    checked as the field says."""
     default = ReconstructionConfig()
     groups = {key: parser.add_argument_group(title) for key, title in GROUPS.items()}
     for f in config_fields():
+        if names is not None and f.name not in names:
+            continue
         opt, kind, value = field_option(f), field_type(f), getattr(default, f.name)
         group = groups[opt.group]
         kw = dict(dest=f.name, default=value, help=_help(f, value))

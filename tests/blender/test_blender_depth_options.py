@@ -82,3 +82,23 @@ def test_default_panel_sends_no_options_and_floats_come_back_as_typed(ext, tmp_p
         assert settings.config().voxel_size == 0.03
     finally:
         settings.property_unset("voxel_size")
+
+
+def test_set_config_is_the_inverse_of_config(ext):
+    from core.config import ReconstructionConfig
+
+    settings = bpy.context.scene.airplanes
+    wanted = ReconstructionConfig(method="airplanes-fused", cues="learned", weights="/w.pt",
+                                  up="-y", scale=2.5, depth="mvs", planar_threshold=0.3,
+                                  voxel_size=0.025, max_depth=4.5, max_keyframes=30,
+                                  keyframe_translation=0.2, keyframe_rotation=15.0,
+                                  online_every=7)
+    names = ext("airplanes_blender.properties").CONFIG_PROPERTIES
+    try:
+        settings.set_config(wanted)
+        # asdict: the extension's ReconstructionConfig is another class object than the test's
+        assert dataclasses.asdict(settings.config()) == dataclasses.asdict(wanted)
+        settings.set_config(ReconstructionConfig())
+        assert dataclasses.asdict(settings.config()) == dataclasses.asdict(ReconstructionConfig())
+    finally:
+        _reset(settings, (*names, "planar_mask"))
