@@ -3,8 +3,8 @@
 Modelled on the ``CommandHandle`` of Blender's extension manager (bl_pkg): the child writes one
 JSON object per line on stdout (the protocol in ``core/progress.py``), a reader thread turns those
 lines into messages on a queue, and the UI drains the queue from a timer with
-:meth:`WorkerJob.poll`, so nothing here ever waits on the child. In background mode :meth:`WorkerJob.run_to_end` runs the
-same job blocking.
+:meth:`WorkerJob.poll`, so nothing here ever waits on the child. In background mode
+:meth:`WorkerJob.run_to_end` runs the same job blocking.
 
 The child gets its own session (``start_new_session``) and hence its own process group, so that
 :meth:`WorkerJob.cancel` can stop it together with any processes it started (torch's helpers and

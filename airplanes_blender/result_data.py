@@ -89,7 +89,8 @@ def _read_planes_json(path: Path) -> dict:
 
 
 def _embedding_rgb(attrs: dict) -> np.ndarray | None:
-    """emb_0..emb_2 scaled to [0, 1] over the whole result, so that colours compare across planes."""
+    """emb_0..emb_2 scaled to [0, 1] over the whole result, so that colours compare across
+    planes."""
     if not all(f"emb_{k}" in attrs for k in range(3)):
         return None
     emb = np.stack([attrs[f"emb_{k}"] for k in range(3)], axis=1).astype(np.float32)

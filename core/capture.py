@@ -49,7 +49,8 @@ class Capture:
 
     def poses(self) -> np.ndarray:
         """(N, 4, 4) camera-to-world matrices."""
-        return np.stack([f.cam_to_world for f in self.frames]) if self.frames else np.zeros((0, 4, 4))
+        return (np.stack([f.cam_to_world for f in self.frames]) if self.frames
+                else np.zeros((0, 4, 4)))
 
     def scaled(self, scale: float) -> "Capture":
         """The same capture with world units multiplied by ``scale`` (e.g. COLMAP units to
@@ -82,7 +83,8 @@ def validate_pose(pose: np.ndarray, where: str, tol: float = 1e-3) -> np.ndarray
         raise CaptureError(f"{where}: pose contains non-finite values (NaN or inf)")
     R = pose[:3, :3]
     if np.abs(R.T @ R - np.eye(3)).max() > tol or abs(np.linalg.det(R) - 1.0) > tol:
-        raise CaptureError(f"{where}: pose is not a rigid transform (rotation part is not orthonormal)")
+        raise CaptureError(
+            f"{where}: pose is not a rigid transform (rotation part is not orthonormal)")
     if np.abs(pose[3] - [0, 0, 0, 1]).max() > tol:
         raise CaptureError(f"{where}: pose's last row must be [0 0 0 1], got {pose[3].tolist()}")
     return pose
@@ -122,8 +124,10 @@ def inverse_intrinsics(K: np.ndarray) -> np.ndarray:
     return inv
 
 
-def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
-    """Intrinsics of the same camera for an image resized from ``from_size`` to ``to_size`` (w, h)."""
+def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]
+                     ) -> np.ndarray:
+    """Intrinsics of the same camera for an image resized from ``from_size`` to ``to_size``
+    (w, h)."""
     sx = to_size[0] / from_size[0]
     sy = to_size[1] / from_size[1]
     S = np.diag([sx, sy, 1.0])

@@ -100,8 +100,8 @@ def fusion_channels(frames: DepthFrames, cues, provider, config: ReconstructionC
 
 
 def planar_keep_mask(volume, config: ReconstructionConfig):
-    """Voxels whose fused planar probability (feature channel 0) reaches the threshold (NOTES.md
-    step 2), for the AirPlanes methods; None keeps every voxel."""
+    """Voxels whose fused planar probability (feature channel 0) reaches the threshold
+    (docs/METHOD.md, Fusion), for the AirPlanes methods; None keeps every voxel."""
     threshold = config.planar_mask_threshold()
     if config.method == "geometry" or threshold <= 0 or volume.n_features == 0:
         return None
@@ -111,8 +111,8 @@ def planar_keep_mask(volume, config: ReconstructionConfig):
 def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, features, progress):
     from .fusion.tsdf import fuse_tsdf
 
-    return fuse_tsdf(frames.depths, frames.Ks, frames.poses, config.tsdf_params(), features=features,
-                     device=device, progress=progress.update)
+    return fuse_tsdf(frames.depths, frames.Ks, frames.poses, config.tsdf_params(),
+                     features=features, device=device, progress=progress.update)
 
 
 def keyframe_cues(keyframes: Capture, frames: DepthFrames, config: ReconstructionConfig,
@@ -125,7 +125,8 @@ def keyframe_cues(keyframes: Capture, frames: DepthFrames, config: Reconstructio
     size = (frames.depths.shape[2], frames.depths.shape[1])
     load = load_color if frames.color_camera else load_color_for_depth
     colors = [load(f, size) for f in keyframes.frames]
-    return compute_cues(colors, frames.depths, frames.Ks, provider, progress=progress.update), provider
+    return compute_cues(colors, frames.depths, frames.Ks, provider,
+                        progress=progress.update), provider
 
 
 def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray,

@@ -2,7 +2,8 @@
 
 - ``{"type": "progress", "stage": str, "progress": 0..1, "message": str}`` while it runs;
 - ``{"type": "done", "out": str, "summary": {...}}`` once the results are in place;
-- ``{"type": "error", "stage": str, "message": str}`` as the last line of a failed run (exit code 1).
+- ``{"type": "error", "stage": str, "message": str}`` as the last line of a failed run (exit
+  code 1).
 
 Online runs (``--online``) also write intermediate result folders; each is announced by a
 progress line with one more key, ``"partial": {"out": str, "keyframes": int, "planes": int}``

@@ -2,7 +2,8 @@
 
 Reads a worker result folder (``planes.json`` and ``planar_mesh.ply``, docs/CONTRACTS.md), traces
 each plane's simplified polygons (core/polygons/outline.py), optionally closes the gaps between
-neighbouring planes (core/polygons/gaps.py) and writes the planes document (core/polygons/export.py).
+neighbouring planes (core/polygons/gaps.py) and writes the planes document
+(core/polygons/export.py).
 Prints one line per plane and a summary; exit 0 done, 1 failed (the message names the file),
 2 bad command line.
 """

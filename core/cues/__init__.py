@@ -1,5 +1,5 @@
-"""2-D plane cue providers (docs/METHOD.md, cues): planar probability, per-pixel plane embedding and
-camera-frame normals per keyframe, behind one interface (:mod:`core.cues.base`).
+"""2-D plane cue providers (docs/METHOD.md, Cues): planar probability, per-pixel plane embedding
+and camera-frame normals per keyframe, behind one interface (:mod:`core.cues.base`).
 
 - ``default``: :class:`core.cues.training_free.TrainingFreeCues` (colour superpixels merged by
   plane fit; no weights needed);
@@ -48,7 +48,8 @@ def config_provider(config: ReconstructionConfig, frame_names: list[str],
     if config.cues == "oracle":
         from .oracle import OracleCues
 
-        folder = Path(config.instances) if config.instances else Path(capture_root) / "gt" / "instances"
+        folder = (Path(config.instances) if config.instances
+                  else Path(capture_root) / "gt" / "instances")
         return OracleCues.from_folder(folder, frame_names)
     return make_provider(config.cues, weights=config.weights or None)
 

@@ -1,4 +1,4 @@
-"""The one interface of the 2-D plane cue providers (NOTES.md step 1).
+"""The one interface of the 2-D plane cue providers (docs/METHOD.md, Cues).
 
 A provider maps one keyframe at the cue (working) resolution -- colour ``(H, W, 3)`` float in
 [0, 1], depth ``(H, W)`` metres (0 = invalid) and its 3x3 intrinsics ``K`` -- to :class:`PlaneCues`:
@@ -77,7 +77,8 @@ def check_inputs(color: np.ndarray, depth: np.ndarray, K: np.ndarray):
     if depth.ndim != 2:
         raise ValueError(f"depth must be (H, W), got {depth.shape}")
     if color.shape != depth.shape + (3,):
-        raise ValueError(f"colour must be {depth.shape + (3,)} to match the depth, got {color.shape}")
+        raise ValueError(
+            f"colour must be {depth.shape + (3,)} to match the depth, got {color.shape}")
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3):
         raise ValueError(f"K must be 3x3, got {K.shape}")

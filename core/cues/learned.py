@@ -2,8 +2,8 @@
 
 :class:`PlaneCueNet` is a tiny U-Net (two down- and two up-sampling stages, ``width`` channels at
 full resolution) from RGB + depth to ``1 + embedding_dim`` channels: a planar logit and a per-pixel
-plane embedding. Training it is a later issue; here are the network, the weights file format and the
-provider.
+plane embedding. Training it is not part of this package; here are the network, the weights file
+format and the provider (docs/METHOD.md, Cues).
 
 Weights file (``torch.save`` of a plain dict, read back with ``torch.load(..., weights_only=True)``,
 which refuses anything but tensors and plain containers)::
@@ -49,7 +49,8 @@ class PlaneCueNet(nn.Module):
     def __init__(self, in_channels: int = 4, width: int = 16, embedding_dim: int = 3):
         super().__init__()
         w = int(width)
-        self.config = {"in_channels": int(in_channels), "width": w, "embedding_dim": int(embedding_dim)}
+        self.config = {"in_channels": int(in_channels), "width": w,
+                       "embedding_dim": int(embedding_dim)}
         self.enc1 = _block(in_channels, w)
         self.enc2 = _block(w, 2 * w)
         self.enc3 = _block(2 * w, 4 * w)
@@ -75,15 +76,17 @@ def save_weights(model: PlaneCueNet, path: str | Path) -> Path:
 
 
 def load_weights(path: str | Path, map_location: str = "cpu") -> PlaneCueNet:
-    """Build a :class:`PlaneCueNet` from a weights file; :class:`WeightsError` says what is wrong."""
+    """Build a :class:`PlaneCueNet` from a weights file; :class:`WeightsError` says what is
+    wrong."""
     path = Path(path)
     if not path.is_file():
         raise WeightsError(f"cue-network weights file not found: {path}")
     try:
         blob = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # noqa: BLE001 -- unsafe pickles, corrupt or non-torch files all end here
+    except Exception as exc:  # noqa: BLE001 -- unsafe pickles, corrupt or non-torch files
         raise WeightsError(f"{path}: cannot be read as a safe (weights_only) torch weights file: "
-                           f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+                           f"{type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
     if not isinstance(blob, dict):
         raise WeightsError(f"{path}: expected a dict with format/version/config/state_dict, "
                            f"got {type(blob).__name__}")
@@ -94,10 +97,12 @@ def load_weights(path: str | Path, map_location: str = "cpu") -> PlaneCueNet:
     if blob["format"] != FORMAT:
         raise WeightsError(f"{path}: format is {blob['format']!r}, expected {FORMAT!r}")
     if blob["version"] != VERSION:
-        raise WeightsError(f"{path}: weights file version {blob['version']!r} is not supported (expected {VERSION})")
+        raise WeightsError(f"{path}: weights file version {blob['version']!r} is not supported "
+                           f"(expected {VERSION})")
     config = blob["config"]
     if not isinstance(config, dict) or set(config) - set(DEFAULT_CONFIG):
-        raise WeightsError(f"{path}: config must be a dict with keys among {sorted(DEFAULT_CONFIG)}, got {config!r}")
+        raise WeightsError(f"{path}: config must be a dict with keys among "
+                           f"{sorted(DEFAULT_CONFIG)}, got {config!r}")
     cfg = {**DEFAULT_CONFIG, **config}
     try:
         model = PlaneCueNet(**{k: int(v) for k, v in cfg.items()})
@@ -115,11 +120,12 @@ def load_weights(path: str | Path, map_location: str = "cpu") -> PlaneCueNet:
             parts.append(f"missing {', '.join(lost[:6])}{' ...' if len(lost) > 6 else ''}")
         if extra:
             parts.append(f"unexpected {', '.join(extra[:6])}{' ...' if len(extra) > 6 else ''}")
-        raise WeightsError(f"{path}: state_dict does not match the network with config {cfg}: " + "; ".join(parts))
+        raise WeightsError(f"{path}: state_dict does not match the network with config {cfg}: "
+                           + "; ".join(parts))
     for k, v in expected.items():
         if tuple(state[k].shape) != tuple(v.shape):
-            raise WeightsError(f"{path}: tensor {k!r} has shape {tuple(state[k].shape)} but the network "
-                               f"with config {cfg} needs {tuple(v.shape)}")
+            raise WeightsError(f"{path}: tensor {k!r} has shape {tuple(state[k].shape)} but the "
+                               f"network with config {cfg} needs {tuple(v.shape)}")
     model.load_state_dict(state)
     model.eval()
     return model

@@ -36,8 +36,10 @@ def _box(a: np.ndarray, window: int) -> np.ndarray:
     return cv2.boxFilter(a, -1, (window, window), normalize=False, borderType=cv2.BORDER_CONSTANT)
 
 
-def smooth_points(points: np.ndarray, valid: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """Box-average of the valid points over ``window`` x ``window``; returns (points, valid count)."""
+def smooth_points(points: np.ndarray, valid: np.ndarray, window: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Box-average of the valid points over ``window`` x ``window``; returns (points, valid
+    count)."""
     wgt = valid.astype(np.float64)
     cnt = _box(wgt, window)
     acc = _box(points.astype(np.float64) * wgt[..., None], window)
@@ -77,7 +79,8 @@ def normals_from_depth(depth: np.ndarray, K: np.ndarray, window: int = 7, step: 
     with np.errstate(invalid="ignore", divide="ignore"):
         inv = np.where(z > 0, 1.0 / z, 0.0)
     parts = {}
-    for name, (dy, dx) in {"r": (0, step), "l": (0, -step), "d": (step, 0), "u": (-step, 0)}.items():
+    for name, (dy, dx) in {"r": (0, step), "l": (0, -step), "d": (step, 0),
+                           "u": (-step, 0)}.items():
         parts[name] = (_shift(mean, dy, dx), _shift(ok, dy, dx, False), _shift(inv, dy, dx))
     gx = parts["r"][0] - parts["l"][0]
     gy = parts["d"][0] - parts["u"][0]

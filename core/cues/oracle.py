@@ -4,8 +4,9 @@ The synthetic generator writes ``gt/instances/frame-NNNNNN.png`` (uint16, plane 
 0 = non-planar or nothing). Each plane id gets one :func:`core.cues.base.lattice_codes` code (the
 same in every frame, so these embeddings are also consistent across views), non-planar pixels one
 more code of their own; planar probability is 1 on planes and 0 elsewhere; normals come from the
-depth as for every provider. As the paper's "g.t. instance labels" row, only the 2-D cues are
-oracle: depth, fusion, the MLP and the grouping stay the same.
+depth as for every provider. Only the 2-D cues are oracle: depth, fusion, the MLP and the
+grouping stay the method's own (the paper's ground-truth-label rows put the labels into RANSAC
+instead; docs/METHOD.md, Cues).
 """
 
 from __future__ import annotations
@@ -69,15 +70,18 @@ class OracleCues:
 
     def __call__(self, color, depth, K, index: int | None = None) -> PlaneCues:
         if index is None:
-            raise ValueError("the oracle provider needs the keyframe index (provider(..., index=i))")
+            raise ValueError(
+                "the oracle provider needs the keyframe index (provider(..., index=i))")
         color, depth, K = check_inputs(color, depth, K)
         ids = self.mask(index, depth.shape)
         if ids.max(initial=-1) >= len(self.codes) - 1:
-            raise ValueError(f"plane id {int(ids.max())} exceeds the oracle's max_planes={len(self.codes) - 1}")
+            raise ValueError(f"plane id {int(ids.max())} exceeds the oracle's "
+                             f"max_planes={len(self.codes) - 1}")
         normals, nvalid = normals_from_depth(depth, K, self.normal_window, self.normal_step)
         planar = ids >= 0
         emb = self.codes[np.where(planar, ids, len(self.codes) - 1)]
         has_depth = depth > 0
-        return PlaneCues(planar_prob=(planar & has_depth).astype(np.float32), embedding=emb.astype(np.float32),
-                         normals=normals, valid=nvalid & has_depth,
+        return PlaneCues(planar_prob=(planar & has_depth).astype(np.float32),
+                         embedding=emb.astype(np.float32), normals=normals,
+                         valid=nvalid & has_depth,
                          segments=np.where(planar & has_depth, ids, -1).astype(np.int32))

@@ -1,4 +1,6 @@
-"""The default, training-free plane cues: colour superpixels merged by plane fit (NOTES.md step 1).
+"""The default, training-free plane cues: colour superpixels merged by plane fit.
+
+Parameters and why: docs/METHOD.md, Cues.
 
 No pretrained network can be had here, so the per-pixel plane embedding comes from a 2-D plane
 instance segmentation built from the colour image together with the depth:
@@ -31,13 +33,14 @@ instance segmentation built from the colour image together with the depth:
    test because the difference is measured *across* the border, not between region means.
    The colour phase also needs the two regions' *texture* (mean Lab gradient magnitude, away
    from superpixel borders) to be alike: a busy poster on a plain wall whose colour it shares at
-   the border stays apart (phase two ignores texture as it ignores colour: gating it too left
-   rugs and shelves in fragments on val). A third phase joins regions that share no border but
+   the border stays apart (phase two ignores texture as it ignores colour, so that rugs and
+   shelves do not stay in fragments). A third phase joins regions that share no border but
    fit one plane and have alike mean colours and textures: a wall or floor cut in two by a chair
    or table in front of it is one plane, and the MLP must not be taught to push its parts apart.
 5. **Embedding**: segments sorted by size get :func:`core.cues.base.lattice_codes` (integer
    lattice, pairwise distance >= 1 > t_e = 0.9); pixels without depth get zeros and are invalid.
-6. **Planar probability**: ``p_local * p_segment`` where ``p_local = exp(-(a / curvature_deg)^2 / 2)``
+6. **Planar probability**: ``p_local * p_segment`` where
+   ``p_local = exp(-(a / curvature_deg)^2 / 2)``
    with ``a`` the largest angle between a pixel's normal and its neighbours ``curvature_offset``
    pixels away (curvature; noise-level on a plane, growing with the offset on a curved surface), and
    ``p_segment`` the same Gaussian of the segment's normal spread (the angle of the mean
@@ -105,7 +108,7 @@ class TrainingFreeParams:
     curvature_offsets: tuple = (8, 16)
     curvature_deg: float = 15.0
     spread_deg: float = 15.0
-    no_normal_prob: float = 0.5     # p_local where there is depth but too little around for a normal
+    no_normal_prob: float = 0.5     # p_local where there is depth but too little for a normal
     jump_prob: float = 0.05         # p_local where the normal failed the depth-jump test
 
 
@@ -142,7 +145,8 @@ class _Regions:
         bc = lambda w: np.bincount(lbl, weights=w, minlength=count)
         self.n = bc(None).astype(np.float64)
         self.s1 = np.stack([bc(p[:, i]) for i in range(3)], 1)
-        self.s2 = np.stack([np.stack([bc(p[:, i] * p[:, j]) for j in range(3)], 1) for i in range(3)], 1)
+        self.s2 = np.stack([np.stack([bc(p[:, i] * p[:, j]) for j in range(3)], 1)
+                            for i in range(3)], 1)
         self.c1 = np.stack([bc(c[:, i]) for i in range(3)], 1)
         self.c2 = np.stack([bc(c[:, i] ** 2) for i in range(3)], 1)
         # texture: sum and count of the pixels that carry one (NaN = none, near superpixel borders)
@@ -324,8 +328,7 @@ def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: in
     """Phase three: merge regions of one plane that an occluder cut apart (they share no border,
     so phases one and two never test them): every pair of regions of at least ``far_min_area`` of
     the image whose union fits one plane and whose mean colours agree, in matching rounds as
-    above. Without it, GT planes cut apart in a view kept 67% of their pixels in their largest
-    segment, planes seen whole 90% (12 val scenes, ``python -m lab evaluate-cues``)."""
+    above."""
     for _ in range(p.max_rounds):
         big = np.flatnonzero(regions.n >= p.far_min_area * total)
         if len(big) < 2:
@@ -384,7 +387,8 @@ def superpixels(color: np.ndarray, depth: np.ndarray, normals: np.ndarray,
 def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
                    params: TrainingFreeParams | None = None, normals=None, normal_valid=None,
                    initial: np.ndarray | None = None) -> np.ndarray:
-    """2-D plane instance segmentation: (H, W) int32 labels 0..S-1 by decreasing size, -1 = no depth.
+    """2-D plane instance segmentation: (H, W) int32 labels 0..S-1 by decreasing size, -1 = no
+    depth.
 
     ``initial`` replaces the SLIC superpixels (labels >= 0, -1 = ignore), e.g. for tests.
     """
@@ -498,7 +502,8 @@ def planar_probability(depth, K, normals, nvalid, seg, params: TrainingFreeParam
         pts = backproject(depth, K)[m].astype(np.float64)
         bc = lambda w: np.bincount(s, weights=w, minlength=n_seg)
         s1 = np.stack([bc(pts[:, i]) for i in range(3)], 1)
-        s2 = np.stack([np.stack([bc(pts[:, i] * pts[:, j]) for j in range(3)], 1) for i in range(3)], 1)
+        s2 = np.stack([np.stack([bc(pts[:, i] * pts[:, j]) for j in range(3)], 1)
+                       for i in range(3)], 1)
         plane_n, _, _ = _plane_fit(cnt, s1, s2)
         dots = np.abs((nrm * plane_n[s]).sum(1))
         mean_dot = bc(dots) / np.maximum(cnt, 1)

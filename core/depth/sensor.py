@@ -16,7 +16,8 @@ def load_depth(capture: Capture, frame: Frame, size: tuple[int, int] | None = No
         raise CaptureError(f"frame {frame.name} has no depth image")
     raw = read_image(frame.depth_path, cv2.IMREAD_UNCHANGED, "depth image")
     if raw.ndim != 2:
-        raise CaptureError(f"{frame.depth_path}: depth must be a single-channel image, got {raw.shape}")
+        raise CaptureError(
+            f"{frame.depth_path}: depth must be a single-channel image, got {raw.shape}")
     valid = np.ones(raw.shape, dtype=bool)
     for bad in capture.depth_invalid:
         valid &= raw != bad

@@ -1,6 +1,8 @@
-"""The AirPlanes method's per-vertex embeddings: 2-D cues per keyframe -> per-scene MLP -> mesh vertices.
+"""The AirPlanes method's per-vertex embeddings: 2-D cues per keyframe -> per-scene MLP -> mesh
+vertices.
 
-Stages (NOTES.md steps 1 and 3), each timed into ``timings`` (seconds, for report.json):
+Stages (docs/METHOD.md, Cues and Embeddings), each timed into ``timings`` (seconds, for
+report.json):
 
 - ``cues``: the provider runs on every keyframe at the cue resolution (256 wide by default, the
   aspect ratio of the input: 256x192 for 4:3, the paper's output size); colour is resized with
@@ -43,8 +45,8 @@ class AirplanesParams:
     max_depth: float = 3.0        # pixels beyond this are not used to train the MLP
     schedule: str = "offline"     # "offline" (default) or "online" (the paper's literal schedule)
     # Keyframes whose cues are computed at once, in threads: the training-free provider spends
-    # most of its time in SLIC, OpenCV and numpy, which release the GIL (1.7x on 2 cores, the
-    # same cues: each keyframe's are computed alone).
+    # most of its time in SLIC, OpenCV and numpy, which release the GIL (the same cues: each
+    # keyframe's are computed alone).
     cue_threads: int = 2
     mlp: MLPParams = field(default_factory=MLPParams)
 
@@ -78,7 +80,8 @@ def compute_cues(colors, depths, Ks, provider: CueProvider, params: AirplanesPar
     p = params or AirplanesParams()
     n = len(depths)
     if len(colors) != n or len(Ks) != n:
-        raise ValueError(f"{n} depth images but {len(colors)} colour images and {len(Ks)} intrinsics")
+        raise ValueError(
+            f"{n} depth images but {len(colors)} colour images and {len(Ks)} intrinsics")
     t0 = time.perf_counter()
 
     def one(i: int):  # one keyframe per call: the provider is per image
@@ -117,7 +120,8 @@ def fit_embeddings(kc: KeyframeCues, poses, params: AirplanesParams | None = Non
     """Fit the per-scene MLP to the keyframes' cues with ``params.schedule``."""
     p = params or AirplanesParams()
     if p.schedule not in SCHEDULES:
-        raise ValueError(f"unknown MLP schedule {p.schedule!r}; choose one of {', '.join(SCHEDULES)}")
+        raise ValueError(
+            f"unknown MLP schedule {p.schedule!r}; choose one of {', '.join(SCHEDULES)}")
     frames = training_samples(kc, poses, p.max_depth)
     mlp = p.mlp
     if mlp.max_depth != p.max_depth:

@@ -1,10 +1,14 @@
-"""The per-scene embedding MLP that distils per-pixel plane cues into 3-D embeddings (NOTES.md step 3).
+"""The per-scene MLP that distils per-pixel plane cues into 3-D embeddings.
+
+Parameters and why they differ from the paper's: docs/METHOD.md, Embeddings.
 
 Model (the paper's): ``phi(p) = MLP(gamma(p))`` with ``gamma`` the harmonic encoding of the world
-point ``p``: ``sin`` and ``cos`` of ``p * omega_0 * 2^k`` for ``k = 0..23``, ``omega_0 = 0.1``
-(3 x 24 x 2 = 144 dims), then Linear(144,128)-ReLU-Linear(128,128)-ReLU-Linear(128,3). Adam, lr 0.01.
-(The top frequencies, ``0.1 * 2^23`` rad/m, are far above anything float32 world coordinates
-resolve; they act as fixed pseudo-random features, as in the reference. Kept for fidelity.)
+point ``p``: ``sin`` and ``cos`` of ``p * omega_0 * 2^k`` for ``k < n_frequencies``,
+``omega_0 = 0.1`` (24 frequencies: 3 x 24 x 2 = 144 dims), then
+Linear(144,128)-ReLU-Linear(128,128)-ReLU-Linear(128,3). Adam, lr 0.01. ``MLPParams`` keeps the
+paper's 24 frequencies; the product's default (core/config.py) is 12. (With 24, the top
+frequencies, ``0.1 * 2^23`` rad/m, are far above anything float32 world coordinates resolve;
+they act as fixed pseudo-random features.)
 
 Loss (:func:`push_pull_loss`): for pixel pairs ``(i, j)`` of the *same* keyframe, ``i != j``, a pair
 is *pull* if ``||x_i - x_j|| < t_e = 0.9`` (per-pixel cue embeddings) and ``n_i . n_j > t_n = 0.8``
@@ -34,39 +38,17 @@ optimiser. Defaults: 100 iterations x 16 frames = 1,600 frame draws (0.64 M pixe
 60-keyframe scene on 2 CPU cores, and its late iterations spend most draws on frames fitted long
 before; with every frame available from the start a few frames per step cover the scene.
 
-What it costs, measured on the box room (tests/box_room.py, 60 keyframes, oracle cues, a poster
-and a door coplanar with their walls; RANSAC-like score per GT plane: recall = share of the plane's
-points within 0.5 of its median embedding and 0.1 m of its plane, contamination = share of other
-planes' points among those; evaluated on points jittered by 1 cm, not the training pixels):
-offline 60x16: recall 0.89-0.96, contamination 0.05-0.14 (3 seeds); 100-120x16: recall 0.90-0.96;
-300x16: 0.875; online (600 iterations): recall 0.70, worst plane 0.21, 80 s CPU. So the short
-offline schedule is not worse than the literal one here, and ~15x cheaper. Known weakness of both,
-with the paper's loss: a *coplanar* region that few pixel pairs cover (the poster: ~7% of 4 of 12
-frames, or a third of 60) is pushed off its wall only slowly -- the push term is averaged over all
-push pairs, most of them satisfied early, so its weight shrinks; on 60 keyframes it separated
-after ~300 iterations x 16 frames, not after 100. ``push_mean="violating"`` (average over the push
-pairs still closer than ``t_p``) separates it in 100 iterations but inflates the embedding scale
-and destroys within-plane compactness (recall 0.23-0.27 at r_e = 0.5), so it is not the default.
+With the paper's loss (``push_mean="all"``) a *coplanar* region that few pixel pairs cover (a
+poster on its wall) is pushed off its wall only slowly: the push term is averaged over all push
+pairs, most of them satisfied early, so its weight shrinks. ``push_mean="violating"`` (average
+over the push pairs still closer than ``t_p``) separates it sooner but inflates the embedding
+scale and destroys within-plane compactness, so it is not the default. The measurements behind
+the schedule and the loss: docs/METHOD.md, Tuning history.
 
-On a synthetic room (``python -m lab synth --seed 3 --frames 60 --size 256x192 --renderer raster
---depth-noise``; the same score on 30k visible GT-mesh vertices of 19 planes, 2 seeds each):
-training-free cues, offline 100x16: recall 0.83, contamination 0.25 (online 600 iterations: 0.68 /
-0.30); oracle cues, 100x16: 0.82-0.85 / 0.24-0.27, 300x16: 0.85-0.86 / 0.16-0.17, 300x6:
-0.86-0.89 / 0.15-0.17 (~1.4x the CPU of 100x16); training-free cues 300x6: 0.77-0.85 /
-0.22-0.28. Oracle cues do not beat the training-free ones at 100 iterations: the MLP, not the
-2-D cues, limits separation at this budget. Tune ``offline_iterations`` / ``offline_frames``
-on the benchmark's ``val`` split with the real grouping.
-
-CPU cost per iteration (16 frames x 400 pixels, 1 thread, CPU time on the shared dev machine):
-pair masks ~10 ms, MLP forward+backward ~17 ms, loss ~17 ms (75 ms with plain autograd).
 Threads: the ops are small (~2.5 M elements), so torch's intra-op threads synchronise every few
-milliseconds, and when other jobs share the 2 cores two threads wait on each other: 100
-iterations x 16 frames of 40 RedKitchen keyframes took 44 s with 2 threads against 10-18 s with
-one at load average 6-7, and a whole reconstruction's MLP went from 4 s to 16-28 s when other
-work started. On a quiet machine 2 threads are faster (2.7 s against 4.7 s). The default is one
-thread (``num_threads=1``): a bounded cost on a shared machine, and one thread count, so the same
-weights, wherever it runs. (A second Python thread that builds the next iteration's pair masks
-while the current one trains gave the same weights but was 20% slower at load 6: not kept.)
+milliseconds, and when other jobs share the cores two threads wait on each other. The default is
+one thread (``num_threads=1``): a bounded cost on a shared machine, and one thread count, so the
+same weights wherever it runs.
 
 Memory: each keyframe keeps at most ``pool_per_frame`` (default 16,384) of its valid pixels, drawn
 at random once (seeded), in one flat buffer with per-frame offsets.
@@ -101,7 +83,8 @@ class MLPParams:
     t_e: float = 0.9
     t_n: float = 0.8
     t_p: float = 1.0
-    push_mean: str = "all"  # "all": the paper's mean over push pairs; "violating": see push_pull_loss
+    # "all": the paper's mean over push pairs; "violating": see push_pull_loss
+    push_mean: str = "all"
     pixels_per_frame: int = 400
     max_depth: float = 3.0
     # Online schedule (paper).
@@ -121,11 +104,13 @@ class MLPParams:
 
 
 class HarmonicEncoding(nn.Module):
-    """``[sin(p * f_k), cos(p * f_k)]`` with ``f_k = omega0 * 2^k``, ``k < n``: (..., 3) -> (..., 6n)."""
+    """``[sin(p * f_k), cos(p * f_k)]`` with ``f_k = omega0 * 2^k``, ``k < n``:
+    (..., 3) -> (..., 6n)."""
 
     def __init__(self, n_frequencies: int = 24, omega0: float = 0.1):
         super().__init__()
-        self.register_buffer("frequencies", omega0 * 2.0 ** torch.arange(n_frequencies, dtype=torch.float32),
+        self.register_buffer("frequencies",
+                             omega0 * 2.0 ** torch.arange(n_frequencies, dtype=torch.float32),
                              persistent=False)
 
     @property
@@ -159,7 +144,8 @@ def pair_masks(x: torch.Tensor, n: torch.Tensor, t_e: float = 0.9, t_n: float = 
     ``x`` (F, P, D) cue embeddings, ``n`` (F, P, 3) camera-frame normals. Pull: ``||x_i - x_j|| <
     t_e`` and ``n_i . n_j > t_n``; push: every other pair; the diagonal (``i == j``) is neither.
     """
-    pull = (torch.cdist(x, x) < t_e).logical_and_(torch.bmm(n, n.transpose(1, 2)) > t_n).to(torch.float32)
+    pull = (torch.cdist(x, x) < t_e).logical_and_(
+        torch.bmm(n, n.transpose(1, 2)) > t_n).to(torch.float32)
     pull.diagonal(dim1=1, dim2=2).zero_()
     push = torch.sub(1.0, pull)
     push.diagonal(dim1=1, dim2=2).zero_()
@@ -174,8 +160,9 @@ class _PushPull(torch.autograd.Function):
     ``dL/de_i = sum_j 2 (g_ij / d_ij) (e_i - e_j)`` (masks and distances are symmetric, so each
     unordered pair appears twice; diagonal terms vanish). Distances come from one ``bmm`` of
     ``[e, |e|^2, 1]`` with ``[-2e, 1, |e|^2]``; the rest is a dozen in-place element-wise passes
-    over the (F, P, P) tensor and one more ``bmm`` -- about 4x faster on a CPU than autograd over
-    the same expression (:func:`push_pull_loss_reference`), which dominated an iteration's time.
+    over the (F, P, P) tensor and one more ``bmm`` -- several times faster on a CPU than autograd
+    over the same expression (:func:`push_pull_loss_reference`), which dominated an iteration's
+    time.
     Coincident embeddings get a bounded gradient (``d`` clamped at 1e-6).
     """
 
@@ -208,7 +195,8 @@ class _PushPull(torch.autograd.Function):
 
 def push_pull_loss(e: torch.Tensor, pull: torch.Tensor, push: torch.Tensor, t_p: float = 1.0,
                    push_mean: str = "all") -> torch.Tensor:
-    """Mean over pull pairs of ``||e_i - e_j||`` + mean over push pairs of ``relu(t_p - ||e_i - e_j||)``.
+    """Mean over pull pairs of ``||e_i - e_j||`` + mean over push pairs of
+    ``relu(t_p - ||e_i - e_j||)``.
 
     ``e`` (F, P, C) predictions; ``pull``/``push`` (F, P, P) symmetric masks (bool or 0/1 float,
     as from :func:`pair_masks`). An empty set of pairs contributes 0. Differentiable in ``e``
@@ -238,7 +226,8 @@ def push_pull_loss_reference(e: torch.Tensor, pull: torch.Tensor, push: torch.Te
 
 @dataclass
 class KeyframeSamples:
-    """One keyframe's training pixels: world points (N,3), cue embeddings (N,D), camera normals (N,3)."""
+    """One keyframe's training pixels: world points (N,3), cue embeddings (N,D), camera normals
+    (N,3)."""
 
     points: np.ndarray
     embeddings: np.ndarray
@@ -276,7 +265,8 @@ class EmbeddingTrainer:
         return len(self.counts)
 
     def add_keyframe(self, points, embeddings, normals) -> int:
-        """Buffer one keyframe's pixels; returns its index. Empty keyframes are kept (never drawn)."""
+        """Buffer one keyframe's pixels; returns its index. Empty keyframes are kept (never
+        drawn)."""
         pts = np.asarray(points, np.float32).reshape(-1, 3)
         emb = np.asarray(embeddings, np.float32)
         emb = emb.reshape(-1, emb.shape[-1] if emb.ndim > 1 else 1)
@@ -397,7 +387,8 @@ def fit_offline(frames: Sequence[KeyframeSamples], params: MLPParams | None = No
     k = min(n, p.offline_frames)
     with torch_threads(p.num_threads):
         for it in range(p.offline_iterations):
-            ids = torch.arange(n) if k == n else torch.sort(torch.randperm(n, generator=trainer.generator)[:k]).values
+            ids = torch.arange(n) if k == n else torch.sort(
+                torch.randperm(n, generator=trainer.generator)[:k]).values
             trainer.step_on(ids)
             if progress is not None and it % 10 == 0:
                 progress(it / p.offline_iterations, f"embedding MLP {it}/{p.offline_iterations}")
@@ -407,7 +398,8 @@ def fit_offline(frames: Sequence[KeyframeSamples], params: MLPParams | None = No
 def fit_online(frames: Sequence[KeyframeSamples], params: MLPParams | None = None,
                progress: ProgressFn | None = None) -> EmbeddingTrainer:
     """The paper's online schedule run to the end of the sequence: for each keyframe in order,
-    ``add_keyframe`` then ``iterations_per_keyframe`` iterations of :meth:`EmbeddingTrainer.step`."""
+    ``add_keyframe`` then ``iterations_per_keyframe`` iterations of
+    :meth:`EmbeddingTrainer.step`."""
     p = params or MLPParams()
     trainer = EmbeddingTrainer(p)
     with torch_threads(p.num_threads):
@@ -424,7 +416,8 @@ def online_iterations(num_keyframes: int, params: MLPParams | None = None) -> tu
     p = params or MLPParams()
     draws = 0
     for n in range(1, num_keyframes + 1):
-        per = n if n < p.all_frames_below else p.recent_frames + min(p.older_frames, n - p.recent_frames)
+        per = n if n < p.all_frames_below else (
+            p.recent_frames + min(p.older_frames, n - p.recent_frames))
         draws += per * p.iterations_per_keyframe
     return num_keyframes * p.iterations_per_keyframe, draws
 

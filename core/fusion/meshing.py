@@ -145,7 +145,8 @@ def extract_mesh(volume, keep_mask=None, min_weight: float = 0.0) -> Mesh:
         remap[at_grid] = at_grid[first[inv.reshape(-1)]]
         faces = remap[faces]
     fn = face_normals(verts, faces)
-    good = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    good = ((faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
+            & (faces[:, 0] != faces[:, 2]))
     good &= np.einsum("ij,ij->i", fn, fn) > 1e-24
     faces, fn = faces[good], fn[good]
     if len(faces) == 0:
@@ -214,7 +215,8 @@ def _mask_offset() -> int:
 
 
 def _tsdf_gradient(tsdf: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Central-difference TSDF gradient (V, 3) at the voxels nearest ``pts`` (fractional indices)."""
+    """Central-difference TSDF gradient (V, 3) at the voxels nearest ``pts`` (fractional
+    indices)."""
     dims = np.array(tsdf.shape)
     i = np.clip(np.rint(pts).astype(np.int64), 1, dims - 2)
     g = np.zeros((len(pts), 3))

@@ -9,8 +9,8 @@ moving with weight ``1 / (cap + 1)`` per new observation). Feature channels (pla
 probability, embeddings) are averaged with the same weights. Voxels closer than ``trunc`` to
 the camera plane are not updated by that frame (no sensor sees that close).
 
-Speed: a frame costs the surface it sees, not the room's volume (a dense update of every voxel
-per frame is 20-130x slower here). Each frame updates only the voxel blocks (``block_voxels``^3
+Speed: a frame costs the surface it sees, not the room's volume as a dense update of every voxel
+per frame would. Each frame updates only the voxel blocks (``block_voxels``^3
 voxels) that its depth's truncation band overlaps. They are found without a sort or a hash
 table: for a grid of sampled pixels, the band along each pixel's ray (depth ``D -+ trunc``)
 has a bounding box, widened by one voxel; the boxes are deduplicated as (low block, extent)
@@ -23,17 +23,17 @@ voxels projected every frame): on 7-Scenes RedKitchen the block update makes all
 update would not make. As in Open3D's hashed volumes, free-space observations far in front of
 the surface (``sdf >= trunc``, value +1) are only made inside the marked blocks.
 
-Implementation notes, all measured on the 2-core dev machine (torch 2.x CPU):
+Implementation notes (torch on the CPU):
 - storage is a dense grid of blocks, each block's voxels contiguous (``(n_blocks, 2 + C,
   bv^3)``: TSDF, weight, features), so a frame reads and writes whole blocks with one
-  ``index_select`` / ``index_copy_``: 5-10x faster than the same voxels of an ``(X, Y, Z)``
+  ``index_select`` / ``index_copy_``: much faster than the same voxels of an ``(X, Y, Z)``
   array. The ``tsdf``, ``weight`` and ``features`` properties return ``(X, Y, Z)`` copies;
 - elementwise work avoids ``torch.where`` and comparisons on the per-voxel arrays (several times
   slower than arithmetic): validity is a 0/1 float weight from ``sign``; the outer sums of the
-  affine voxel -> pixel map are small matrix products (4x faster than broadcast adds);
+  affine voxel -> pixel map are small matrix products (faster than broadcast adds);
 - fusion runs on one CPU thread by default (``TSDFParams.cpu_threads``): its ops are small
-  (~10^5 elements), and two threads were slower in every run here (317 vs 434 frames/s at 4 cm
-  at best, 22-43 vs 345-459 while other work kept the second core busy).
+  (~10^5 elements), and two threads wait on each other when other work shares the cores
+  (docs/METHOD.md, Tuning history).
 
 Voxel ``(i, j, k)`` has its centre at ``origin + (i, j, k) * voxel_size`` (world metres).
 Unobserved voxels have ``weight == 0`` and ``tsdf == 1``.
@@ -325,7 +325,8 @@ class TSDFVolume:
         self._ftype = torch.float32 if nblocks < 2**24 else torch.float64
         self._combine = {}
         self._combiner(2)
-        self._bmax = torch.tensor([[nbx - 1], [nby - 1], [nbz - 1]], dtype=torch.float32, device=dev)
+        self._bmax = torch.tensor([[nbx - 1], [nby - 1], [nbz - 1]], dtype=torch.float32,
+                                  device=dev)
 
     def _scalar(self, x: float) -> torch.Tensor:
         if x not in self._scalars:
@@ -357,7 +358,8 @@ class TSDFVolume:
         h, w = d.shape
         buf = getattr(self, "_pad_buf", None)
         if buf is None or buf.shape != (h + 2, w + 2):
-            buf = self._pad_buf = torch.zeros((h + 2, w + 2), dtype=torch.float32, device=self.device)
+            buf = self._pad_buf = torch.zeros((h + 2, w + 2), dtype=torch.float32,
+                                              device=self.device)
         buf[1:-1, 1:-1] = d
         return buf.view(-1)
 
@@ -564,7 +566,7 @@ def _flags(n: int, device) -> torch.Tensor:
 def _nonzero_u8(flags: torch.Tensor) -> torch.Tensor:
     """Indices of the non-zero entries of a sparse uint8 flag array (length a multiple of 8).
 
-    Scans it as int64 words first: ~6x faster than ``nonzero`` on the bytes when few are set.
+    Scans it as int64 words first: much faster than ``nonzero`` on the bytes when few are set.
     """
     words = flags.view(torch.int64).nonzero().squeeze(1)
     if words.numel() == 0:
@@ -618,13 +620,9 @@ def fuse_tsdf(depths, Ks, poses, params: TSDFParams | None = None, features=None
     against ``params.memory_budget_bytes`` before anything is allocated (MemoryBudgetError, with
     the voxel size that would fit).
 
-    Speed (CPU, one thread; 334 640x480 frames of 7-Scenes RedKitchen, preloaded, depth <= 3 m,
-    bounds included; medians of 3 runs on the shared 2-core dev machine, whose load moves
-    timings 2-3x): 4 cm 431-459 frames/s in the quietest runs, 125-345 under load; 2 cm
-    77-134 frames/s. Open3D 0.19 ScalableTSDFVolume on one thread in the same sessions: 288
-    (quietest) and 139-256 frames/s at 4 cm, 65-110 at 2 cm (PEERS.md: 297 and 140 frames/s on
-    two quiet cores). A frame costs the truncation band of the surface it sees (~100k voxels at
-    4 cm, ~340k at 2 cm, about a third of them observed), not the volume of the room.
+    A frame costs the truncation band of the surface it sees (~100k voxels at 4 cm, ~340k at
+    2 cm, about a third of them observed), not the volume of the room (speed against Open3D:
+    docs/METHOD.md, Tuning history).
     """
     params = params or TSDFParams()
     n = len(depths)
@@ -661,7 +659,8 @@ def grow_volume(volume: TSDFVolume, lo, hi, params: TSDFParams) -> TSDFVolume:
     bv, v = volume.block_voxels, volume.voxel_size
     old_nb = np.asarray(volume.dims) // bv
     # Whole blocks to add below the old origin, and the new extent in blocks.
-    below = np.maximum(0, np.ceil((volume.origin - np.asarray(lo, np.float64)) / (v * bv))).astype(np.int64)
+    below = np.maximum(0, np.ceil((volume.origin - np.asarray(lo, np.float64))
+                                  / (v * bv))).astype(np.int64)
     top = np.ceil((np.asarray(hi, np.float64) - volume.origin) / (v * bv) + 1e-9).astype(np.int64)
     new_nb = below + np.maximum(old_nb, top)
     if not below.any() and (new_nb == old_nb).all():

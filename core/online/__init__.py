@@ -1,4 +1,4 @@
-"""Online mode: planes that grow while the capture streams in (NOTES.md steps 3 and 6).
+"""Online mode: planes that grow while the capture streams in (docs/METHOD.md, Online).
 
 - :mod:`core.online.stream`: keyframes in order, from a capture or a folder that grows;
 - :mod:`core.online.reconstructor`: growing TSDF, the MLP's online schedule, per-update planes;

@@ -1,4 +1,4 @@
-"""Mean-shift clustering of per-vertex embeddings (NOTES.md step 6: bandwidth 0.25), in torch.
+"""Mean-shift clustering of per-vertex embeddings (docs/METHOD.md, Online), in torch.
 
 Flat kernel (the mean of the points within ``bandwidth``), as in scikit-learn's MeanShift, made
 cheap enough to run every few keyframes:
@@ -26,7 +26,7 @@ import torch
 
 @dataclass
 class MeanShiftParams:
-    bandwidth: float = 0.25  # NOTES.md step 6
+    bandwidth: float = 0.25  # the paper's (docs/METHOD.md, Online)
     support_cell: float = 0.25  # support cell edge, in bandwidths
     min_bin: int = 5  # seed bins with fewer points are not seeds
     max_seeds: int = 512

@@ -3,11 +3,12 @@
 Keyframes stream in (``core.online.stream``); each goes through
 :class:`core.online.reconstructor.OnlineReconstructor`; every ``config.online_every`` keyframes
 the planes are updated and an intermediate result folder is written, atomically
-(``core.results.writer.ResultWriter``, the offline format of ``core.results.write.write_result``), to
-``DIR/partials/NNNNN`` (NNNNN = keyframes so far; the two newest are kept, so a reader never
-sees a folder being replaced), and a progress line with ``"partial": {"out", "keyframes",
-"planes"}`` says so (core/progress.py). The final result goes to ``DIR`` as offline, with
-``partials/`` removed; a failed or cancelled run removes ``partials/`` too.
+(``core.results.writer.ResultWriter``, the offline format of
+``core.results.write.write_result``), to ``DIR/partials/NNNNN`` (NNNNN = keyframes so far; the
+two newest are kept, so a reader never sees a folder being replaced), and a progress line with
+``"partial": {"out", "keyframes", "planes"}`` says so (core/progress.py). The final result goes
+to ``DIR`` as offline, with ``partials/`` removed; a failed or cancelled run removes
+``partials/`` too.
 
 Online extras in the files: each planes.json entry has ``track_id`` (stable across updates) and
 its colour follows the track id; report.json has ``online`` (per-keyframe seconds, their

@@ -1,11 +1,11 @@
 """Planes from mean-shift on the embeddings together with geometry (the online grouping).
 
-Mean-shift (``core.online.meanshift``) replaces sequential RANSAC (NOTES.md step 6); the rest is
-core/planes/grouping.py's post-processing, in the paper's order:
+Mean-shift (``core.online.meanshift``) replaces sequential RANSAC, as in the paper; the rest is
+core/planes/grouping.py's post-processing, in the paper's order (docs/METHOD.md, Online):
 
 1. mean-shift clusters of the per-vertex embeddings (bandwidth 0.25);
-2. **split by plane fit**: each cluster gets a plane (``core.planes.planarize.fit_planes``: median normal
-   and offset); its vertices within ``distance_threshold`` of it whose normal agrees
+2. **split by plane fit**: each cluster gets a plane (``core.planes.planarize.fit_planes``: median
+   normal and offset); its vertices within ``distance_threshold`` of it whose normal agrees
    (``|n . n_v| > normal_threshold``) keep the label, the others form a new cluster that is fitted
    again, ``split_rounds`` times (all clusters at once each round); what is still left is
    unlabelled. This separates what one embedding mode holds on different planes (a wall and the

@@ -7,8 +7,8 @@ the mesh re-extracted, embeddings evaluated on its vertices, planes by mean-shif
 (``core.online.planes``), planarized, ids kept stable by Hungarian matching against the last
 update (``core.online.tracking``). Each step's wall time goes into :attr:`timings`.
 
-TSDF bounds: unknown in advance, so the volume grows (``core.fusion.tsdf.grow_volume``) when a frame's
-back-projected depth reaches beyond it, by ``grow_margin`` metres more than needed so that a
+TSDF bounds: unknown in advance, so the volume grows (``core.fusion.tsdf.grow_volume``) when a
+frame's back-projected depth reaches beyond it, by ``grow_margin`` metres more than needed so that a
 moving camera does not grow it on every frame. Mesh extraction is over the whole volume each
 update (``core.fusion.meshing.extract_mesh`` crops to the observed surface); it is not incremental.
 """
@@ -90,7 +90,8 @@ class OnlineReconstructor:
         p = self.tsdf
         try:
             lo, hi = estimate_bounds(np.asarray(depth)[None], np.asarray(K)[None],
-                                     np.asarray(pose)[None], p.max_depth, pad=p.trunc + p.voxel_size)
+                                     np.asarray(pose)[None], p.max_depth,
+                                     pad=p.trunc + p.voxel_size)
         except EmptyResultError:
             return  # no valid depth in this frame: nothing to fuse
         if self.volume is None:
@@ -100,7 +101,8 @@ class OnlineReconstructor:
         else:
             end = self.volume.origin + np.asarray(self.volume.dims) * self.volume.voxel_size
             if (lo < self.volume.origin).any() or (hi > end).any():
-                self.volume = grow_volume(self.volume, np.minimum(lo - self.grow_margin, self.volume.origin),
+                self.volume = grow_volume(self.volume,
+                                          np.minimum(lo - self.grow_margin, self.volume.origin),
                                           np.maximum(hi + self.grow_margin, end), p)
         self.volume.integrate(depth, K, pose)
 

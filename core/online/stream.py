@@ -41,7 +41,8 @@ class StreamedKeyframe:
     frame_index: int  # position among all frames of the capture
 
 
-def _is_keyframe(last: np.ndarray, pose: np.ndarray, translation: float, rotation_deg: float) -> bool:
+def _is_keyframe(last: np.ndarray, pose: np.ndarray, translation: float,
+                 rotation_deg: float) -> bool:
     return len(select_keyframes(np.stack([last, pose]), translation, rotation_deg)) == 2
 
 

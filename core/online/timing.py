@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = ("fusion", "cues", "mlp", "mesh", "embed", "clustering")
-# Paper (NOTES.md), RTX A6000, ms per keyframe; None where it gives no figure.
+# The paper's (its section 5.5; docs/METHOD.md, Online), RTX A6000, ms per keyframe; None where
+# it gives no figure.
 PAPER_MS = {"fusion": 1, "cues": 65, "mlp": 61, "mesh": None, "embed": None, "clustering": 25,
             "total": 152, "total_no_cues": 87}
 KEYFRAME_INTERVAL_MS = 272  # ScanNet's mean keyframe interval
@@ -76,7 +77,8 @@ def main(argv: list[str]) -> int:
         every = online.get("every", every)
         stab = online.get("label_stability", {})
         print(f"{d}: {len(online['keyframe_seconds'])} keyframes, changed fraction "
-              f"median {stab.get('median_changed_fraction')}, mean {stab.get('mean_changed_fraction')}")
+              f"median {stab.get('median_changed_fraction')}, "
+              f"mean {stab.get('mean_changed_fraction')}")
     print(format_table(summarise(rows), len(rows), every))
     return 0
 

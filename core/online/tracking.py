@@ -1,4 +1,5 @@
-"""Stable plane ids between consecutive assignments (NOTES.md step 6: Hungarian matching).
+"""Stable plane ids between consecutive assignments by Hungarian matching (docs/METHOD.md,
+Online).
 
 The meshes of two updates differ (the TSDF grew), so vertices are put in correspondence by
 nearest neighbour: each new vertex takes the track id of the nearest old vertex within

@@ -1,4 +1,5 @@
-"""Plane grouping on mesh vertices: sequential RANSAC and its post-processing (NOTES.md step 4).
+"""Plane grouping on mesh vertices: sequential RANSAC and its post-processing (docs/METHOD.md,
+Grouping).
 
 One module serves both methods; they differ only in the RANSAC inlier test and the merge rule:
 
@@ -26,7 +27,7 @@ Implementation notes
   would cover the remaining vertices scores exactly instead. If the winner has fewer than
   ``min_inliers`` inliers, all hypotheses are scored exactly before stopping, so the stop test is
   the paper's. ``score_stages=()`` scores every hypothesis exactly on every remaining vertex (the
-  paper's procedure, ~10x slower on CPU); on the test rooms and benchmark scenes both agree as well
+  paper's procedure, much slower on CPU); on the test rooms and benchmark scenes both agree as well
   as two exact runs with different seeds agree with each other.
 - Inlier tests compare squares (``dist^2 < r_d^2``...) and the built-in ones count through a float
   margin (``min`` of the two conditions, > 0 = inlier), which vectorises better than booleans.
@@ -34,8 +35,8 @@ Implementation notes
   broken by index (stable sorts, first argmax), so results are identical from run to run.
 - Merge sign convention: mesh normals are consistently oriented (towards the free space the cameras
   saw), so the merge rules use the *signed* dot product of the plane normals: the two faces of a
-  thin wall, or a floor and a ceiling, never merge. (The RANSAC normal test uses ``|n_s . n|`` as
-  in NOTES.md.)
+  thin wall, or a floor and a ceiling, never merge. (The RANSAC normal test uses ``|n_s . n|``, as
+  the paper's reference code does.)
 - Propagation for the geometry method: skipped by default (``params.propagate_geometry=False``).
   The baseline's mesh keeps its non-planar regions (there is no planar probability to remove
   them), and growing planes into them along edges would swallow clutter. With
@@ -63,7 +64,8 @@ METHODS = ("geometry", "embedding")
 
 @dataclass
 class GroupingParams:
-    """Grouping parameters; defaults are the paper's values (NOTES.md step 4)."""
+    """Grouping parameters; defaults are the paper's values (docs/METHOD.md, Grouping; the
+    product's defaults are core/config.py's)."""
 
     # Sequential RANSAC.
     hypotheses: int = 1000            # hypotheses per plane
@@ -88,7 +90,7 @@ class GroupingParams:
     # successive scoring stages (vertices sampled, hypotheses kept); () = exact, as in the paper
     score_stages: tuple[tuple[int, int], ...] = ((64, 100), (512, 10), (4096, 1))
     chunk_elems: int = 1 << 16        # max hypothesis x vertex entries evaluated per block
-    cpu_threads: int | None = 1       # torch intra-op threads while RANSAC runs on CPU (None: as is)
+    cpu_threads: int | None = 1       # torch intra-op threads for RANSAC on CPU (None: as is)
 
 
 class VertexSet:
@@ -154,7 +156,7 @@ class VertexSet:
         """The vertices at ``index``: a slice (a view), an index tensor or a boolean mask.
 
         Gathers go through ``index_select`` (several times faster than advanced indexing along
-        dim 1, and ~10x faster than boolean-mask indexing, on CPU)."""
+        dim 1, and faster still than boolean-mask indexing, on CPU)."""
         if isinstance(index, slice):
             return VertexSet.from_packed(self.data_t[:, index], self.dim)
         index = torch.as_tensor(index, device=self.data_t.device)
@@ -536,7 +538,8 @@ def drop_small_planes(labels, min_vertices: int) -> np.ndarray:
 
 
 def relabel_compact(labels) -> np.ndarray:
-    """Renumber planes 0..P-1 by vertex count, largest first (ties: lower old id first); -1 stays."""
+    """Renumber planes 0..P-1 by vertex count, largest first (ties: lower old id first); -1
+    stays."""
     labels = _numpy(labels, np.int64).copy()
     sel = labels >= 0
     if not sel.any():
@@ -555,8 +558,8 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     """Group mesh vertices into planes: labels (V,) int64, 0..P-1 by size (largest first), -1 none.
 
     ``points`` (V,3), ``normals`` (V,3) unit vertex normals, ``edges`` (E,2) mesh edges, and for
-    ``method="embedding"`` ``embeddings`` (V,C). Order (NOTES.md): sequential RANSAC -> merge ->
-    connected components -> propagation (embedding method; geometry only if
+    ``method="embedding"`` ``embeddings`` (V,C). Order (docs/METHOD.md, Grouping): sequential
+    RANSAC -> merge -> connected components -> propagation (embedding method; geometry only if
     ``params.propagate_geometry``) -> planes under ``min_plane_vertices`` dropped -> compact ids.
     ``progress(fraction, message)`` is told how far it is; ``device`` runs RANSAC (default CPU).
     """

@@ -1,4 +1,4 @@
-"""Plane fitting and planarization of a labelled mesh (NOTES.md step 5).
+"""Plane fitting and planarization of a labelled mesh (docs/METHOD.md, Planarize).
 
 - :func:`fit_planes`: per plane, normal = normalised component-wise median of its vertices'
   normals (made sign-consistent first), offset ``d = -median(p . n)``; plane equation
@@ -118,10 +118,11 @@ class PlanarResult:
 
     ``vertices`` (V',3) float32, all exactly on their plane; ``faces`` (F',3) int32 into
     ``vertices``; ``plane_id`` (V',) int64. Per plane (P = number of ids in the input labels):
-    ``normals`` (P,3) and ``offsets`` (P,) with ``n . x + d = 0``; ``centroids`` (P,3) (area-weighted
-    over the plane's kept triangles, or the mean of its projected vertices when none is kept);
-    ``areas`` (P,) m^2 (sum of its kept triangles' areas); ``vertex_counts`` (P,) (its vertices in
-    the output). A plane whose faces were all removed keeps its entry with area 0 and count 0.
+    ``normals`` (P,3) and ``offsets`` (P,) with ``n . x + d = 0``; ``centroids`` (P,3)
+    (area-weighted over the plane's kept triangles, or the mean of its projected vertices when
+    none is kept); ``areas`` (P,) m^2 (sum of its kept triangles' areas); ``vertex_counts`` (P,)
+    (its vertices in the output). A plane whose faces were all removed keeps its entry with area 0
+    and count 0.
     """
 
     vertices: np.ndarray
@@ -188,6 +189,7 @@ def planarize(vertices, faces, normals, labels) -> PlanarResult:
                       for k in range(3)], axis=1) / np.maximum(vcount_in, 1)[:, None]
     centroids = np.where(areas[:, None] > 0, wsum / np.maximum(areas, 1e-300)[:, None], vmean)
     vertex_counts = np.bincount(plane_id, minlength=num_planes).astype(np.int64)
-    return PlanarResult(vertices=out_vertices32, faces=out_faces, plane_id=plane_id.astype(np.int64),
+    return PlanarResult(vertices=out_vertices32, faces=out_faces,
+                        plane_id=plane_id.astype(np.int64),
                         normals=plane_n, offsets=offsets, centroids=centroids, areas=areas,
                         vertex_counts=vertex_counts, source_index=np.flatnonzero(used))

@@ -1,4 +1,4 @@
-"""The planes JSON document for AR and robotics users (issue #7), and its reader.
+"""The planes JSON document for AR and robotics users, and its reader.
 
 Format ``airplanes-planes`` version 1 (docs/CONTRACTS.md), world coordinates in metres::
 
@@ -36,7 +36,8 @@ def planes_document(polygons_per_plane: list[list[PlanePolygon]], records: list[
     its polygons, or from the record's ``normal`` and ``offset`` when it has none; its area is
     that of its polygons."""
     if len(polygons_per_plane) != len(records):
-        raise ValueError(f"{len(polygons_per_plane)} polygon lists for {len(records)} plane records")
+        raise ValueError(
+            f"{len(polygons_per_plane)} polygon lists for {len(records)} plane records")
     planes = []
     for k, (polys, rec) in enumerate(zip(polygons_per_plane, records)):
         missing = [key for key in ("id", "name", "kind", "color") if key not in rec]
@@ -47,14 +48,16 @@ def planes_document(polygons_per_plane: list[list[PlanePolygon]], records: list[
         elif "normal" in rec and "offset" in rec:
             normal, offset = np.asarray(rec["normal"], float), float(rec["offset"])
         else:
-            raise ValueError(f"plane record {k} (id {rec['id']}) has no polygons and no normal/offset")
+            raise ValueError(
+                f"plane record {k} (id {rec['id']}) has no polygons and no normal/offset")
         planes.append({
             "id": int(rec["id"]), "name": str(rec["name"]), "kind": str(rec["kind"]),
             "color": [float(c) for c in rec["color"]],
             "normal": normal.tolist(), "offset": offset,
             "area": float(sum(p.area() for p in polys)),
             "polygons": [{"outer": np.asarray(p.outer, float).tolist(),
-                          "holes": [np.asarray(h, float).tolist() for h in p.holes]} for p in polys],
+                          "holes": [np.asarray(h, float).tolist() for h in p.holes]}
+                         for p in polys],
         })
     doc = {"format": FORMAT, "version": VERSION, "units": "metres", "frame": frame,
            "up": None if up is None else [float(x) for x in up], "planes": planes}

@@ -1,7 +1,7 @@
-"""Closing the gaps between neighbouring plane polygons (issue #7).
+"""Closing the gaps between neighbouring plane polygons (docs/METHOD.md, Polygons).
 
-Planarization removes the faces that span two planes (core/planes/planarize.py), so a wall stops a few
-centimetres above the floor and short of the next wall. :func:`close_gaps` extends neighbouring
+Planarization removes the faces that span two planes (core/planes/planarize.py), so a wall stops a
+few centimetres above the floor and short of the next wall. :func:`close_gaps` extends neighbouring
 polygons to their planes' intersection lines:
 
 - two polygons are neighbours when their planes meet at ``min_angle_deg`` or more and both
@@ -76,7 +76,8 @@ def neighbour_lines(polygons: list[PlanePolygon], max_gap: float, min_angle_deg:
     lo = np.array([v.min(axis=0) for v in verts]).reshape(-1, 3)
     hi = np.array([v.max(axis=0) for v in verts]).reshape(-1, 3)
     normals = np.array([p.normal for p in polygons], dtype=np.float64).reshape(-1, 3)
-    close = np.all((lo[:, None] <= hi[None] + max_gap) & (lo[None] <= hi[:, None] + max_gap), axis=2)
+    close = np.all((lo[:, None] <= hi[None] + max_gap) & (lo[None] <= hi[:, None] + max_gap),
+                   axis=2)
     angled = np.abs(normals @ normals.T) <= np.cos(np.radians(min_angle_deg))
     lines: list[list[_Line]] = [[] for _ in polygons]
     for i, j in zip(*np.nonzero(np.triu(close & angled, k=1))):

@@ -101,7 +101,8 @@ def fit_loop_edges(points: np.ndarray, starts: np.ndarray, keep: np.ndarray,
     last = np.r_[loop_of[1:] != loop_of[:-1], True]
     run_end[last] = ends[loop_of[last]]
     count = run_end - kept + 1
-    idx = np.repeat(kept, count) + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    idx = (np.repeat(kept, count) + np.arange(count.sum())
+           - np.repeat(np.cumsum(count) - count, count))
     closing = idx == np.repeat(ends[loop_of], count)
     idx[closing] = np.repeat(starts[loop_of], count)[closing]
     # Segments between consecutive run points, weighted by length (the traced contour is
@@ -128,7 +129,8 @@ def fit_loop_edges(points: np.ndarray, starts: np.ndarray, keep: np.ndarray,
     na, nb, ha, hb = n[prev], n, h[prev], h
     det = na[:, 0] * nb[:, 1] - na[:, 1] * nb[:, 0]
     safe = np.where(np.abs(det) > 1e-9, det, 1.0)
-    x = np.stack([(ha * nb[:, 1] - hb * na[:, 1]) / safe, (na[:, 0] * hb - nb[:, 0] * ha) / safe], 1)
+    x = np.stack([(ha * nb[:, 1] - hb * na[:, 1]) / safe,
+                  (na[:, 0] * hb - nb[:, 0] * ha) / safe], 1)
     orig = points[kept]
     ok = (np.abs(det) > np.sin(np.radians(10))) & (np.linalg.norm(x - orig, axis=1) <= max_shift)
     return np.where(ok[:, None], x, orig)
@@ -162,14 +164,18 @@ def _segments_touch(p1, p2, q1, q2, eps: float) -> np.ndarray:
     d1, d2 = cross2(q2 - q1, p1 - q1), cross2(q2 - q1, p2 - q1)
     d3, d4 = cross2(p2 - p1, q1 - p1), cross2(p2 - p1, q2 - p1)
     proper = (d1 * d2 < -eps) & (d3 * d4 < -eps)
-    near = ((np.abs(d1) <= eps) & _on_segment(q1, q2, p1)) | ((np.abs(d2) <= eps) & _on_segment(q1, q2, p2))
-    near |= ((np.abs(d3) <= eps) & _on_segment(p1, p2, q1)) | ((np.abs(d4) <= eps) & _on_segment(p1, p2, q2))
+    near = (((np.abs(d1) <= eps) & _on_segment(q1, q2, p1))
+            | ((np.abs(d2) <= eps) & _on_segment(q1, q2, p2)))
+    near |= (((np.abs(d3) <= eps) & _on_segment(p1, p2, q1))
+             | ((np.abs(d4) <= eps) & _on_segment(p1, p2, q2)))
     return proper | near
 
 
 def _on_segment(a, b, p) -> np.ndarray:
-    return ((np.minimum(a[..., 0], b[..., 0]) <= p[..., 0]) & (p[..., 0] <= np.maximum(a[..., 0], b[..., 0]))
-            & (np.minimum(a[..., 1], b[..., 1]) <= p[..., 1]) & (p[..., 1] <= np.maximum(a[..., 1], b[..., 1])))
+    return ((np.minimum(a[..., 0], b[..., 0]) <= p[..., 0])
+            & (p[..., 0] <= np.maximum(a[..., 0], b[..., 0]))
+            & (np.minimum(a[..., 1], b[..., 1]) <= p[..., 1])
+            & (p[..., 1] <= np.maximum(a[..., 1], b[..., 1])))
 
 
 def point_in_loop(p: np.ndarray, loop: np.ndarray) -> bool:

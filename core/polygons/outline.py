@@ -1,7 +1,7 @@
-"""Clean boundary polygons of planarized plane meshes (issue #7).
+"""Clean boundary polygons of planarized plane meshes (docs/METHOD.md, Polygons).
 
-A plane of the planarized mesh (core/planes/planarize.py) is a patch of marching-cubes triangles with
-jagged borders, slivers and possibly bow-tie vertices. :func:`mesh_polygons` turns it into one
+A plane of the planarized mesh (core/planes/planarize.py) is a patch of marching-cubes triangles
+with jagged borders, slivers and possibly bow-tie vertices. :func:`mesh_polygons` turns it into one
 :class:`PlanePolygon` per connected part: an outer boundary and its holes, simplified within a
 tolerance, every vertex exactly on the plane. How:
 
@@ -250,4 +250,5 @@ def _inside_probe(loop: np.ndarray) -> np.ndarray:
     """A point just to the right of the loop's first edge: inside the empty cell of a hole."""
     d = loop[1] - loop[0]
     d = d / np.linalg.norm(d)
-    return (loop[0] + loop[1]) / 2 + 1e-3 * np.linalg.norm(loop[1] - loop[0]) * np.array([d[1], -d[0]])
+    return ((loop[0] + loop[1]) / 2
+            + 1e-3 * np.linalg.norm(loop[1] - loop[0]) * np.array([d[1], -d[0]]))

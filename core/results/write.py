@@ -89,6 +89,7 @@ def library_versions() -> dict:
     import skimage
     import torch
 
-    return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
-            "scikit-image": skimage.__version__, "scipy": scipy.__version__,
-            "opencv": cv2.__version__, "platform": platform.platform()}
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "torch": torch.__version__, "scikit-image": skimage.__version__,
+            "scipy": scipy.__version__, "opencv": cv2.__version__,
+            "platform": platform.platform()}

@@ -1,12 +1,12 @@
 """``python -m lab evaluate-depth CAPTURE [CAPTURE ...] [--width 256] [--json OUT] [--align]``.
 
-Runs the multi-view stereo (core/depth/mvs) on each capture's keyframes from its colour images alone and
-scores the depth against the capture's own depth images (``gt/depth_clean`` when a synthetic
+Runs the multi-view stereo (core/depth/mvs) on each capture's keyframes from its colour images alone
+and scores the depth against the capture's own depth images (``gt/depth_clean`` when a synthetic
 scene's depth is noisy): AbsRel, delta < 1.25, delta < 1.05 on every valid pixel and on the pixels
 the confidence mask keeps, and the fraction it keeps. ``--align`` also measures the shift between
 the depth images' discontinuities and the colour edges (for captures whose two sensors are not
-registered, e.g. 7-Scenes) and the error that shift alone causes. Exit codes: 0 scored, 1 a
-capture failed, 2 bad command line.
+registered, e.g. 7-Scenes) and the error that shift alone causes. Exit codes: 0 scored, 1 a capture
+failed, 2 bad command line.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
                                             "capture's depth.")
     p.add_argument("captures", nargs="+", help="capture folders with depth images")
     p.add_argument("--width", type=int, default=256, help="MVS working width (default 256)")
-    p.add_argument("--max-keyframes", type=int, default=0, help="thin to this many keyframes (0: all)")
+    p.add_argument("--max-keyframes", type=int, default=0,
+                   help="thin to this many keyframes (0: all)")
     p.add_argument("--max-depth", type=float, default=5.0, help="ground truth beyond is ignored")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     p.add_argument("--align", action="store_true",

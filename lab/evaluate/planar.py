@@ -8,12 +8,12 @@ For each of the ``top_k`` (20) largest GT planes g (by area):
 - accuracy(g) = mean distance from the matched plane's (visible) points to g's points;
 - planar chamfer(g) = the mean of the two.
 
-The scene's values are averages over those planes weighted by GT plane area (NOTES.md: "weighted by
-GT plane size"), reported in cm. Distances are clipped at 1 m, as for the geometry metrics. A plane
-pair with no points to average over scores the clip distance, so a GT plane that no predicted plane
-covers costs 100 cm. A predicted plane's points are the points sampled on its triangles; a
-predicted plane can be the match of several GT planes (an under-segmentation is paid for by its
-accuracy, which is measured against one GT plane only).
+The scene's values are averages over those planes weighted by GT plane area, as in the paper
+(docs/METHOD.md, Evaluation), reported in cm. Distances are clipped at 1 m, as for the geometry
+metrics. A plane pair with no points to average over scores the clip distance, so a GT plane that
+no predicted plane covers costs 100 cm. A predicted plane's points are the points sampled on its
+triangles; a predicted plane can be the match of several GT planes (an under-segmentation is paid
+for by its accuracy, which is measured against one GT plane only).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """``python -m lab speed``: the product's stages timed against the tools a user would pick
-instead (Open3D), on the same inputs in one run (issue 9).
+instead (Open3D), on the same inputs in one run.
 
 - timing.py: medians of repeated runs after a warm-up; peak memory of a process (VmHWM);
 - inputs.py: evenly spaced frames of a capture, preloaded; the files handed to the peer;

@@ -1,4 +1,4 @@
-"""``python -m lab speed``: the product against Open3D on the same inputs, in one run (issue 9).
+"""``python -m lab speed``: the product against Open3D on the same inputs, in one run.
 
 Sections (``--sections``, all by default):
 
@@ -179,9 +179,8 @@ def stages_section(frames: Frames, peer: Open3DPeer | None, voxel: float, repeat
 
 
 def mvs_rows(frames: Frames, repeats: int, n_refs: int = 8) -> list[dict]:
-    """Multi-view stereo alone (core/depth/mvs, another engineer's) on the first ``n_refs`` keyframes,
-    sources among the keyframes, at the pipeline's MVS width; skipped (with why) if it is not
-    there or fails."""
+    """Multi-view stereo alone (core/depth/mvs) on the first ``n_refs`` keyframes, sources among
+    the keyframes, at the pipeline's MVS width; skipped (with why) if it is not there or fails."""
     try:
         from core.depth.mvs.capture_depth import capture_mvs
     except ImportError as exc:

@@ -7,8 +7,9 @@ imports nothing of the product. Inputs and outputs are files: npz (read with
 - ``tsdf``: ``ScalableTSDFVolume`` (legacy, CPU) integration of every frame, the RGBD images built
   once before timing (the inputs are preloaded on both sides); a warm-up, then ``--repeats``
   fresh volumes. The mesh of the last run is extracted (timed apart) and its vertex count
-  reported: Open3D 0.20's legacy class returns an almost empty mesh (PEERS.md), so a time alone
-  proves nothing.
+  reported: Open3D 0.20.0's legacy class returns an almost empty mesh (38 vertices on 7-Scenes
+  RedKitchen at 4 cm, none at 2 cm; 0.19 and 0.20's tensor ``VoxelBlockGrid`` work), so a time
+  alone proves nothing.
 - ``grouping``: a sequential ``segment_plane`` loop (remove the inliers, stop below
   ``--min-inliers`` or after ``--max-planes``) and ``detect_planar_patches`` with its defaults, on
   the product's mesh vertices and normals. Patches are boxes; a point takes the first patch

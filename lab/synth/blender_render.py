@@ -182,7 +182,8 @@ def _place(obj, M: np.ndarray) -> None:
 
 def _light(i: int, spec: dict) -> None:
     kind = spec["kind"]
-    data = bpy.data.lights.new(f"light{i}", type={"point": "POINT", "area": "AREA", "spot": "SPOT"}[kind])
+    data = bpy.data.lights.new(f"light{i}",
+                               type={"point": "POINT", "area": "AREA", "spot": "SPOT"}[kind])
     data.energy = float(spec["power"])
     data.color = tuple(spec["color"])
     if kind == "area":

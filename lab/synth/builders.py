@@ -45,7 +45,8 @@ class Wall:
     def is_free(self, s0: float, s1: float, z0: float, z1: float, margin: float = 0.05) -> bool:
         if s0 < 0.05 or s1 > self.length - 0.05 or z0 < 0 or z1 > self.height - 0.05:
             return False
-        return not any(s0 < b1 + margin and s1 > b0 - margin and z0 < c1 + margin and z1 > c0 - margin
+        return not any(s0 < b1 + margin and s1 > b0 - margin
+                       and z0 < c1 + margin and z1 > c0 - margin
                        for b0, b1, c0, c1 in self.taken)
 
 
@@ -96,7 +97,8 @@ class FloorGrid:
         """Cells whose centre lies within ``margin`` of the convex polygon ``poly`` (k, 2)."""
         inside = np.ones_like(self.inside)
         k = len(poly)
-        area = sum(poly[i, 0] * poly[(i + 1) % k, 1] - poly[(i + 1) % k, 0] * poly[i, 1] for i in range(k))
+        area = sum(poly[i, 0] * poly[(i + 1) % k, 1] - poly[(i + 1) % k, 0] * poly[i, 1]
+                   for i in range(k))
         sign = 1.0 if area > 0 else -1.0
         for i in range(k):
             a, b = poly[i], poly[(i + 1) % k]
@@ -147,17 +149,20 @@ class SceneBuilder:
         tile = self.scene.materials[material].texture.get("tile")
         if tile and "uv_scale" not in kw:
             axes_ = np.asarray(axes, float)
-            ring = 2 * np.pi * np.linalg.norm(axes_[:, 0]) * max(kw.get("r0", 1.0), kw.get("r1", 1.0))
+            ring = 2 * np.pi * np.linalg.norm(axes_[:, 0]) * max(kw.get("r0", 1.0),
+                                                                 kw.get("r1", 1.0))
             height = np.linalg.norm(axes_[:, 2]) * (2.0 if shape == "ellipsoid" else 1.0)
             kw["uv_scale"] = (max(1.0, round(ring / tile)), max(height / tile, 0.05))
-        p = Primitive(shape, np.asarray(centre, float), np.asarray(axes, float), material, kind, **kw)
+        p = Primitive(shape, np.asarray(centre, float), np.asarray(axes, float), material, kind,
+                      **kw)
         self.scene.prims.append(p)
         return p
 
     def light(self, kind: str, position, power: float, **kw) -> None:
         self.scene.lights.append(Light(kind, np.asarray(position, float), float(power), **kw))
 
-    def box(self, frame: Frame2D, lo, hi, material: str, top_kind: str, side_kind: str | None = None,
+    def box(self, frame: Frame2D, lo, hi, material: str, top_kind: str,
+            side_kind: str | None = None,
             skip: tuple[str, ...] = ("bottom",), clutter: bool = False) -> dict[str, int]:
         """Add the faces of a box; every face is its own plane, or with ``clutter`` none is a plane
         instance (id -1: small things such as books). Returns face -> id."""
@@ -288,8 +293,11 @@ def door(b: SceneBuilder, rng, mat: str, frame_mat: str) -> bool:
         out = rng.uniform(0.01, 0.02)
     b.rect(w.point(s0, 0.0, out), w.u * width, UP * height, b.new_plane("door"), mat)
     knob = w.point(handle_s, 1.0, out + 0.05)
-    b.prim("ellipsoid", knob, np.eye(3) * 0.03, b.material("metal", {"type": "metal", "color": (0.7, 0.7, 0.72), "seed": 5}, roughness=0.3), "door_handle")
-    b.prim("cylinder", w.point(handle_s, 1.0, out), np.column_stack([w.u * 0.01, UP * 0.01, w.n * 0.05]),
+    b.prim("ellipsoid", knob, np.eye(3) * 0.03,
+           b.material("metal", {"type": "metal", "color": (0.7, 0.7, 0.72), "seed": 5},
+                      roughness=0.3), "door_handle")
+    b.prim("cylinder", w.point(handle_s, 1.0, out),
+           np.column_stack([w.u * 0.01, UP * 0.01, w.n * 0.05]),
            "metal", "door_handle")
     w.taken.append((s0 - 0.05, s1 + 0.05, 0.0, height + 0.05))
     # Keep the floor in front of the door clear.
@@ -421,7 +429,8 @@ def table_pair(b: SceneBuilder, rng, top_mat, leg_mat) -> bool:
 
 
 def single_table(b: SceneBuilder, rng, top_mat, leg_mat, low: bool = False) -> bool:
-    w, d = (rng.uniform(0.8, 1.2), rng.uniform(0.5, 0.7)) if low else (rng.uniform(0.8, 1.4), rng.uniform(0.6, 0.9))
+    w, d = ((rng.uniform(0.8, 1.2), rng.uniform(0.5, 0.7)) if low
+            else (rng.uniform(0.8, 1.4), rng.uniform(0.6, 0.9)))
     f = _free_standing(b, rng, w, d, margin=0.55)
     if f is None:
         return False
@@ -435,8 +444,9 @@ def tabletop_clutter(b: SceneBuilder, rng, f: Frame2D, cx, cy, z, w, d) -> None:
     for _ in range(rng.integers(0, 3)):
         x, y = cx + rng.uniform(-w / 2, w / 2), cy + rng.uniform(-d / 2, d / 2)
         p = f.to_world(np.array([x, y, z]))
-        mat = b.material(f"ceramic{rng.integers(4)}", {"type": "plain", "color": tuple(rng.uniform(0.2, 0.9, 3)),
-                                                       "seed": int(rng.integers(1 << 30))}, roughness=0.3)
+        mat = b.material(f"ceramic{rng.integers(4)}",
+                         {"type": "plain", "color": tuple(rng.uniform(0.2, 0.9, 3)),
+                          "seed": int(rng.integers(1 << 30))}, roughness=0.3)
         kind = rng.integers(3)
         if kind == 0:
             r = rng.uniform(0.04, 0.1)
@@ -464,18 +474,21 @@ def desk(b: SceneBuilder, rng, top_mat, side_mat, screen_mat) -> bool:
         x = w / 2 - 0.025 - dw - 0.01
         b.box(f, (x, -d + 0.05, 0.0), (x + dw, -0.02, h - t - 0.05), side_mat, "cabinet",
               skip=("bottom", "back"))
-        b.rect(f.to_world(np.array([x + 0.01, -d + 0.05 - 0.003, 0.05])), f.vec(np.array([dw - 0.02, 0, 0])),
+        b.rect(f.to_world(np.array([x + 0.01, -d + 0.05 - 0.003, 0.05])),
+               f.vec(np.array([dw - 0.02, 0, 0])),
                np.array([0, 0, h - t - 0.15]), b.new_plane("cabinet_face"), side_mat)
     # Monitor: a thin box on a stand, the screen a few mm proud of its front.
     mw, mh = rng.uniform(0.45, 0.65), rng.uniform(0.3, 0.4)
     y = -0.25
     z0 = h + 0.12
     b.box(f, (-mw / 2, y, z0), (mw / 2, y + 0.03, z0 + mh), side_mat, "monitor", skip=("bottom",))
-    b.rect(f.to_world(np.array([-mw / 2 + 0.015, y - 0.003, z0 + 0.015])), f.vec(np.array([mw - 0.03, 0, 0])),
+    b.rect(f.to_world(np.array([-mw / 2 + 0.015, y - 0.003, z0 + 0.015])),
+           f.vec(np.array([mw - 0.03, 0, 0])),
            np.array([0, 0, mh - 0.03]), b.new_plane("screen"), screen_mat)
-    b.prim("cylinder", f.to_world(np.array([0, y + 0.015, h])), np.diag([0.02, 0.02, 0.12]), "metal", "stand")
-    b.prim("cylinder", f.to_world(np.array([0, y + 0.015, h])), np.diag([0.1, 0.1, 0.01]), "metal", "stand",
-           caps=(False, True))
+    b.prim("cylinder", f.to_world(np.array([0, y + 0.015, h])), np.diag([0.02, 0.02, 0.12]),
+           "metal", "stand")
+    b.prim("cylinder", f.to_world(np.array([0, y + 0.015, h])), np.diag([0.1, 0.1, 0.01]), "metal",
+           "stand", caps=(False, True))
     if rng.random() < 0.6:
         table_lamp(b, rng, f.to_world(np.array([-w / 2 + 0.15, -0.15, h])))
     tabletop_clutter(b, rng, f, 0.2, -d + 0.2, h, 0.3, 0.2)
@@ -483,13 +496,15 @@ def desk(b: SceneBuilder, rng, top_mat, side_mat, screen_mat) -> bool:
 
 
 def shelf(b: SceneBuilder, rng, mat, book_mats) -> bool:
-    w, d, h = rng.uniform(0.7, 1.2), rng.uniform(0.28, 0.4), rng.uniform(1.5, min(2.1, b.scene.height - 0.2))
+    w, d, h = (rng.uniform(0.7, 1.2), rng.uniform(0.28, 0.4),
+               rng.uniform(1.5, min(2.1, b.scene.height - 0.2)))
     f = _against_wall(b, rng, w, d, h)
     if f is None:
         return False
     t = 0.02
     for x in (-w / 2, w / 2 - t):
-        b.box(f, (x, -d, 0), (x + t, 0, h), mat, "shelf_side", "shelf_side", skip=("bottom", "back"))
+        b.box(f, (x, -d, 0), (x + t, 0, h), mat, "shelf_side", "shelf_side",
+              skip=("bottom", "back"))
     b.rect(f.to_world(np.array([-w / 2 + t, -0.01, 0])), f.vec(np.array([w - 2 * t, 0, 0])),
            np.array([0, 0, h]), b.new_plane("shelf_back"), mat)
     n = int(rng.integers(3, 6))
@@ -517,12 +532,14 @@ def cabinet(b: SceneBuilder, rng, body_mat, face_mat) -> bool:
     f = _against_wall(b, rng, w, d, h)
     if f is None:
         return False
-    b.box(f, (-w / 2, -d, 0), (w / 2, 0, h), body_mat, "cabinet", "cabinet_side", skip=("bottom", "back"))
+    b.box(f, (-w / 2, -d, 0), (w / 2, 0, h), body_mat, "cabinet", "cabinet_side",
+          skip=("bottom", "back"))
     doors = int(np.clip(round(w / 0.45), 1, 3))
     dw = (w - 0.02) / doors
     for i in range(doors):
         x = -w / 2 + 0.01 + i * dw
-        b.rect(f.to_world(np.array([x + 0.003, -d - 0.004, 0.06])), f.vec(np.array([dw - 0.006, 0, 0])),
+        b.rect(f.to_world(np.array([x + 0.003, -d - 0.004, 0.06])),
+               f.vec(np.array([dw - 0.006, 0, 0])),
                np.array([0, 0, h - 0.08]), b.new_plane("cabinet_face"), face_mat)
         hx = x + (dw - 0.05 if i % 2 == 0 else 0.05)
         b.prim("cylinder", f.to_world(np.array([hx, -d - 0.004, h - 0.2])),
@@ -548,7 +565,8 @@ def bed(b: SceneBuilder, rng, frame_mat, sheet_mat, pillow_mat) -> bool:
     for i in range(n):
         x = (i - (n - 1) / 2) * w / n
         p = f.to_world(np.array([x, -0.25, 0.58]))
-        axes = np.column_stack([np.append(f.ex, 0) * (w / n * 0.4), np.append(f.ey, 0) * 0.17, UP * 0.07])
+        axes = np.column_stack([np.append(f.ex, 0) * (w / n * 0.4), np.append(f.ey, 0) * 0.17,
+                                UP * 0.07])
         b.prim("ellipsoid", p, axes, pillow_mat, "pillow")
     return True
 
@@ -559,7 +577,8 @@ def sofa(b: SceneBuilder, rng, fabric_mat, cushion_mat) -> bool:
     if f is None:
         return False
     b.box(f, (-w / 2, -d, 0), (w / 2, 0, 0.42), fabric_mat, "sofa_seat", skip=("bottom", "back"))
-    b.box(f, (-w / 2, -0.2, 0.42), (w / 2, 0, 0.85), fabric_mat, "sofa_back", skip=("bottom", "back"))
+    b.box(f, (-w / 2, -0.2, 0.42), (w / 2, 0, 0.85), fabric_mat, "sofa_back",
+          skip=("bottom", "back"))
     for x in (-w / 2, w / 2 - 0.18):
         b.box(f, (x, -d, 0.42), (x + 0.18, -0.2, 0.62), fabric_mat, "sofa_arm", skip=("bottom",))
     for i in range(int(rng.integers(1, 4))):
@@ -577,7 +596,8 @@ def chair(b: SceneBuilder, rng, seat_mat, leg_mat, f: Frame2D | None = None) -> 
         if f is None:
             return False
     h = rng.uniform(0.43, 0.47)
-    b.box(f, (-s / 2, -s / 2, h - 0.03), (s / 2, s / 2, h), seat_mat, "chair_seat", skip=("bottom",))
+    b.box(f, (-s / 2, -s / 2, h - 0.03), (s / 2, s / 2, h), seat_mat, "chair_seat",
+          skip=("bottom",))
     _legs(b, f, -s / 2, s / 2, -s / 2, s / 2, h - 0.03, 0.015, leg_mat, inset=0.03)
     # Curved back: a cylindrical shell behind the seat, on two posts.
     R = s * 0.9
@@ -585,7 +605,8 @@ def chair(b: SceneBuilder, rng, seat_mat, leg_mat, f: Frame2D | None = None) -> 
     axes = np.column_stack([np.append(f.ex, 0) * R, np.append(f.ey, 0) * R, UP * 0.3])
     b.prim("cylinder", c, axes, seat_mat, "chair_back", theta=(np.pi / 2 - 0.45, np.pi / 2 + 0.45))
     for x in (-s / 2 + 0.04, s / 2 - 0.04):
-        b.prim("cylinder", f.to_world(np.array([x, s / 2 - 0.03, h])), np.diag([0.012, 0.012, 0.45]),
+        b.prim("cylinder", f.to_world(np.array([x, s / 2 - 0.03, h])),
+               np.diag([0.012, 0.012, 0.45]),
                leg_mat, "chair_post")
     return True
 
@@ -603,9 +624,10 @@ def boxes(b: SceneBuilder, rng, mats) -> bool:
     for i in range(int(rng.integers(1, 4))):
         h = rng.uniform(0.2, 0.4)
         sw, sd = w * rng.uniform(0.7, 1.0) ** i, d * rng.uniform(0.7, 1.0) ** i
-        g = Frame2D.at(*f.origin, float(np.arctan2(f.ex[1], f.ex[0]) + rng.uniform(-0.3, 0.3) * (i > 0)))
-        b.box(g, (-sw / 2, -sd / 2, z), (sw / 2, sd / 2, z + h), mats[rng.integers(len(mats))], "box_face",
-              "box_face")
+        g = Frame2D.at(*f.origin,
+                       float(np.arctan2(f.ex[1], f.ex[0]) + rng.uniform(-0.3, 0.3) * (i > 0)))
+        b.box(g, (-sw / 2, -sd / 2, z), (sw / 2, sd / 2, z + h), mats[rng.integers(len(mats))],
+              "box_face", "box_face")
         z += h
     return True
 
@@ -618,7 +640,8 @@ def platform(b: SceneBuilder, rng, top_mat, side_mat) -> bool:
     f = _against_wall(b, rng, w, d + steps * tread, h)
     if f is None:
         return False
-    b.box(f, (-w / 2, -d, 0), (w / 2, 0, h), top_mat, "platform", "platform_side", skip=("bottom", "back"))
+    b.box(f, (-w / 2, -d, 0), (w / 2, 0, h), top_mat, "platform", "platform_side",
+          skip=("bottom", "back"))
     for i in range(steps):
         z1 = h * (steps - i) / (steps + 1)
         y1 = -d - i * tread
@@ -664,12 +687,14 @@ def table_lamp(b: SceneBuilder, rng, p: np.ndarray) -> None:
 
 
 def _shade(b: SceneBuilder, rng, base: np.ndarray, h: float) -> None:
-    mat = b.material(f"shade{rng.integers(3)}", {"type": "fabric", "color": tuple(rng.uniform(0.6, 0.95, 3)),
-                                                 "weave": 48, "tile": 0.3, "seed": int(rng.integers(1 << 30))},
+    mat = b.material(f"shade{rng.integers(3)}",
+                     {"type": "fabric", "color": tuple(rng.uniform(0.6, 0.95, 3)),
+                      "weave": 48, "tile": 0.3, "seed": int(rng.integers(1 << 30))},
                      roughness=0.9)
     r = rng.uniform(0.1, 0.16)
     b.prim("cone", base, np.diag([1.0, 1.0, h]), mat, "lamp_shade", r0=r * 1.3, r1=r * 0.8)
-    b.light("point", base + [0, 0, h * 0.45], rng.uniform(15, 40), color=(1.0, 0.85, 0.65), radius=0.04)
+    b.light("point", base + [0, 0, h * 0.45], rng.uniform(15, 40), color=(1.0, 0.85, 0.65),
+            radius=0.04)
 
 
 def plant(b: SceneBuilder, rng, pot_mat, leaf_mat) -> bool:
@@ -681,7 +706,8 @@ def plant(b: SceneBuilder, rng, pot_mat, leaf_mat) -> bool:
         f = Frame2D(f.to_world(np.array([0.0, -0.22, 0.0]))[:2], f.ex, f.ey)
     p = f.to_world(np.array([0.0, 0.0, 0.0]))
     ph, r = rng.uniform(0.25, 0.4), rng.uniform(0.12, 0.18)
-    b.prim("cone", p, np.diag([1.0, 1.0, ph]), pot_mat, "pot", r0=r * 0.75, r1=r, caps=(False, True))
+    b.prim("cone", p, np.diag([1.0, 1.0, ph]), pot_mat, "pot", r0=r * 0.75, r1=r,
+           caps=(False, True))
     for _ in range(int(rng.integers(5, 11))):
         c = p + [rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12), ph + rng.uniform(0.1, 0.6)]
         s = rng.uniform(0.07, 0.16)
@@ -695,8 +721,9 @@ def ball(b: SceneBuilder, rng) -> bool:
     f = _free_standing(b, rng, 2 * r, 2 * r, margin=0.2)
     if f is None:
         return False
-    mat = b.material(f"ball{rng.integers(3)}", {"type": "plain", "color": tuple(rng.uniform(0.1, 0.9, 3)),
-                                                "seed": int(rng.integers(1 << 30)), "amp": 0.05},
+    mat = b.material(f"ball{rng.integers(3)}",
+                     {"type": "plain", "color": tuple(rng.uniform(0.1, 0.9, 3)),
+                      "seed": int(rng.integers(1 << 30)), "amp": 0.05},
                      roughness=0.4)
     b.prim("ellipsoid", f.to_world(np.array([0.0, 0.0, r])), np.eye(3) * r, mat, "sphere")
     return True
@@ -712,5 +739,6 @@ def ceiling_lights(b: SceneBuilder, rng, total_power: float) -> None:
             long_x = (x1 - x0) >= (y1 - y0)
             x = x0 + (x1 - x0) * (t if long_x else 0.5) + rng.uniform(-0.3, 0.3)
             y = y0 + (y1 - y0) * (0.5 if long_x else t) + rng.uniform(-0.3, 0.3)
-            b.light("area", (x, y, H - 0.02), total_power / k, color=tuple(rng.uniform([0.95, 0.9, 0.8], 1.0)),
+            b.light("area", (x, y, H - 0.02), total_power / k,
+                    color=tuple(rng.uniform([0.95, 0.9, 0.8], 1.0)),
                     direction=np.array([0.0, 0.0, -1.0]), size=float(rng.uniform(0.3, 0.8)))

@@ -83,7 +83,8 @@ def _waypoints(grid, dist, clearance, length, rng) -> np.ndarray | None:
             if np.any(_clearance_at(grid, dist, seg) < clearance):
                 continue
             turn = np.abs(np.angle(np.exp(1j * (np.arctan2(*(c - pts[-1])[::-1]) - heading))))
-            revisit = min(np.linalg.norm(np.array(pts[:-1]) - c, axis=1).min(), 1.5) if len(pts) > 1 else 1.5
+            revisit = (min(np.linalg.norm(np.array(pts[:-1]) - c, axis=1).min(), 1.5)
+                       if len(pts) > 1 else 1.5)
             score = -turn + revisit + rng.uniform(0, 0.5)
             if score > best_score:
                 best, best_score = c, score
@@ -110,7 +111,8 @@ def _bspline(ctrl: np.ndarray, per_segment: int = 200) -> np.ndarray:
     return np.concatenate(out + [ctrl[-1:]])
 
 
-def _smooth_noise(rng, s: np.ndarray, amplitude: float, wavelength: float, terms: int = 3) -> np.ndarray:
+def _smooth_noise(rng, s: np.ndarray, amplitude: float, wavelength: float,
+                  terms: int = 3) -> np.ndarray:
     out = np.zeros_like(s)
     for k in range(terms):
         lam = wavelength * rng.uniform(0.6, 1.6)
@@ -165,9 +167,11 @@ def camera_path(scene: Scene, geom: Geometry, K: np.ndarray, size: tuple[int, in
     # Heading: dynamic programming over stations.
     stations = np.linspace(0, s[-1], max(int(s[-1] / 0.5), 2) + 1)
     cand = np.linspace(0, 2 * np.pi, 12, endpoint=False)
-    pos_at = lambda q: np.append(np.array([np.interp(q, s, path[:, 0]), np.interp(q, s, path[:, 1])]),
+    pos_at = lambda q: np.append(np.array([np.interp(q, s, path[:, 0]),
+                                           np.interp(q, s, path[:, 1])]),
                                  np.interp(q, s, z))
-    scores = np.array([[_view_score(geom, K, size, pos_at(q), y, np.interp(q, s, pitch)) for y in cand]
+    scores = np.array([[_view_score(geom, K, size, pos_at(q), y,
+                                    np.interp(q, s, pitch)) for y in cand]
                        for q in stations])
     turn = np.abs(np.angle(np.exp(1j * (cand[:, None] - cand[None, :]))))
     cost = -scores[0].copy()
@@ -181,7 +185,8 @@ def camera_path(scene: Scene, geom: Geometry, K: np.ndarray, size: tuple[int, in
         idx.append(back[k][idx[-1]])
     yaw_st = np.unwrap(cand[idx[::-1]] + rng.uniform(-0.15, 0.15, len(stations)))
     # Looking around: a slow sway of the head on top of the chosen headings.
-    yaw = PchipInterpolator(stations, yaw_st)(s) + np.deg2rad(_smooth_noise(rng, s, 30.0, 3.0, terms=2))
+    yaw = (PchipInterpolator(stations, yaw_st)(s)
+           + np.deg2rad(_smooth_noise(rng, s, 30.0, 3.0, terms=2)))
 
     # Frames every ~10 cm or ~10 degrees.
     rots = np.stack([look_rotation(a, b, c) for a, b, c in zip(yaw, pitch, roll)])

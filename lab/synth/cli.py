@@ -34,15 +34,18 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=PRESETS, default="default",
                    help="room recipe; default picks one at random by seed")
     p.add_argument("--depth-noise", action="store_true",
-                   help="Kinect-like sensor noise on the capture's depth (clean depth in gt/depth_clean)")
+                   help="Kinect-like sensor noise on the capture's depth (clean depth in "
+                        "gt/depth_clean)")
     p.add_argument("--frames", type=int, default=60, help="number of frames (40-120 suggested)")
-    p.add_argument("--size", type=_size, default=(320, 240), help="image size WxH (default 320x240)")
+    p.add_argument("--size", type=_size, default=(320, 240),
+                   help="image size WxH (default 320x240)")
     p.add_argument("--samples", type=int, default=8,
                    help="Cycles samples per pixel, denoised with OpenImageDenoise (default 8)")
     p.add_argument("--renderer", choices=RENDERERS, default="cycles",
                    help="cycles (bpy, CPU) or raster (numpy shading, no bpy, ~10x faster)")
     p.add_argument("--color-format", choices=("png", "jpg"), default="png")
-    p.add_argument("--gt-spacing", type=float, default=0.02, help="ground-truth mesh vertex spacing (m)")
+    p.add_argument("--gt-spacing", type=float, default=0.02,
+                   help="ground-truth mesh vertex spacing (m)")
     p.add_argument("--threads", type=int, default=2, help="Cycles CPU threads (default 2)")
     return p
 
@@ -57,8 +60,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{fraction * 100:5.1f}%] {message}", file=sys.stderr, flush=True)
 
     try:
-        report = generate_scene(args.out, args.seed, preset=args.preset, frames=args.frames, size=args.size,
-                                depth_noise=args.depth_noise, samples=args.samples, renderer=args.renderer,
+        report = generate_scene(args.out, args.seed, preset=args.preset, frames=args.frames,
+                                size=args.size, depth_noise=args.depth_noise,
+                                samples=args.samples, renderer=args.renderer,
                                 color_format=args.color_format, gt_spacing=args.gt_spacing,
                                 threads=args.threads, progress=progress)
     except (AirPlanesError, RuntimeError, ValueError, OSError) as exc:

@@ -68,7 +68,8 @@ def _publish(staging: Path, out: Path) -> None:
             shutil.rmtree(old, ignore_errors=True)
             return
         else:
-            raise FileExistsError(f"{out} exists and is not a synthetic scene; choose another folder")
+            raise FileExistsError(
+                f"{out} exists and is not a synthetic scene; choose another folder")
     os.replace(staging, out)
 
 
@@ -142,9 +143,11 @@ def generate_scene(out: str | os.PathLike, seed: int, preset: str = "default", f
         seconds["gt_mesh"] = time.perf_counter() - t
 
         plane_of = np.append(geom.plane_ids, np.int32(-1))
-        ir = np.append(np.array([scene.materials[m].ir_dropout for m in scene.surface_materials()]), 0.0)
+        ir = np.append(np.array([scene.materials[m].ir_dropout for m in scene.surface_materials()]),
+                       0.0)
         ext = ".png" if color_format == "png" else ".jpg"
-        params = [cv2.IMWRITE_PNG_COMPRESSION, 6] if color_format == "png" else [cv2.IMWRITE_JPEG_QUALITY, 92]
+        params = ([cv2.IMWRITE_PNG_COMPRESSION, 6] if color_format == "png"
+                  else [cv2.IMWRITE_JPEG_QUALITY, 92])
         for key in ("raycast", "visibility", "noise", "raster", "write"):
             seconds[key] = 0.0
         for k, (name, pose) in enumerate(zip(names, poses)):
@@ -160,7 +163,8 @@ def generate_scene(out: str | os.PathLike, seed: int, preset: str = "default", f
                 t = time.perf_counter()
                 ray_n = hits.rays / np.linalg.norm(hits.rays, axis=-1, keepdims=True)
                 cos_inc = np.abs(np.einsum("hwk,hwk->hw", ray_n, hits.normal))
-                noisy = apply_sensor_noise(hits.depth, cos_inc, rng_noise, ir_dropout=ir[hits.surface])
+                noisy = apply_sensor_noise(hits.depth, cos_inc, rng_noise,
+                                           ir_dropout=ir[hits.surface])
                 depth = _depth_mm(noisy)
                 seconds["noise"] += time.perf_counter() - t
             if renderer == "raster":
@@ -209,8 +213,9 @@ def generate_scene(out: str | os.PathLike, seed: int, preset: str = "default", f
             "depth_noise": bool(depth_noise), "renderer": renderer,
             "samples": int(samples) if renderer == "cycles" else None, "color_format": color_format,
             "gt_spacing": gt_spacing, "exposure": scene.exposure,
-            "counts": {"planes": len(planes), "rects": len(scene.rects), "primitives": len(scene.prims),
-                       "lights": len(scene.lights), "gt_vertices": int(len(V)), "gt_faces": int(len(F)),
+            "counts": {"planes": len(planes), "rects": len(scene.rects),
+                       "primitives": len(scene.prims), "lights": len(scene.lights),
+                       "gt_vertices": int(len(V)), "gt_faces": int(len(F)),
                        "gt_visible_vertices": int(vis.visible.sum())},
             "seconds": {k: round(v, 3) for k, v in seconds.items()},
             "seconds_per_frame": {"color": round(color_total / len(poses), 3),

@@ -10,7 +10,8 @@ from .scene import Scene
 
 def planes_table(scene: Scene) -> list[dict]:
     """One entry per plane id: unit ``normal`` (towards the side it is seen from), ``offset`` d
-    with n . x + d = 0, total ``area`` (m^2) of its rects, ``centroid`` (area-weighted), ``kind``."""
+    with n . x + d = 0, total ``area`` (m^2) of its rects, ``centroid`` (area-weighted),
+    ``kind``."""
     out = []
     for pid, kind in enumerate(scene.plane_kinds):
         rects = [r for r in scene.rects if r.plane_id == pid]
@@ -21,7 +22,8 @@ def planes_table(scene: Scene) -> list[dict]:
         centres = np.array([r.origin + 0.5 * (r.u + r.v) for r in rects])
         centroid = (areas[:, None] * centres).sum(0) / areas.sum()
         out.append({"id": pid, "normal": [round(float(x), 12) for x in n],
-                    "offset": round(float(-n @ rects[0].origin), 12), "area": round(float(areas.sum()), 9),
+                    "offset": round(float(-n @ rects[0].origin), 12),
+                    "area": round(float(areas.sum()), 9),
                     "centroid": [round(float(x), 9) for x in centroid], "kind": kind})
     return out
 
@@ -63,5 +65,6 @@ class Visibility:
                 uu, vv = u0 + du, v0 + dv
                 ok = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
                 uu, vv = np.clip(uu, 0, w - 1), np.clip(vv, 0, h - 1)
-                seen |= ok & (keys[vv, uu] == self.key[idx]) & (np.abs(hits.depth[vv, uu] - z[idx]) < tol)
+                seen |= (ok & (keys[vv, uu] == self.key[idx])
+                         & (np.abs(hits.depth[vv, uu] - z[idx]) < tol))
         self.visible[idx[seen]] = True

@@ -58,7 +58,8 @@ def depth_edges(z: np.ndarray, jump: float) -> np.ndarray:
 
 
 def apply_sensor_noise(depth: np.ndarray, cos_incidence: np.ndarray, rng: np.random.Generator,
-                       ir_dropout: np.ndarray | None = None, model: SensorModel = SensorModel()) -> np.ndarray:
+                       ir_dropout: np.ndarray | None = None,
+                       model: SensorModel = SensorModel()) -> np.ndarray:
     """Noisy depth (m, 0 = no return) from exact ``depth`` (m, 0 or inf = nothing).
 
     ``cos_incidence``: |cos| of the angle between each pixel's ray and the surface normal.
@@ -69,7 +70,8 @@ def apply_sensor_noise(depth: np.ndarray, cos_incidence: np.ndarray, rng: np.ran
     valid = (z >= model.min_range) & (z <= model.max_range)
 
     ang = np.rad2deg(np.arccos(np.clip(cos_incidence, 0.0, 1.0)))
-    p_graze = np.clip((ang - model.grazing_start_deg) / (model.grazing_stop_deg - model.grazing_start_deg), 0, 1)
+    p_graze = np.clip((ang - model.grazing_start_deg)
+                      / (model.grazing_stop_deg - model.grazing_start_deg), 0, 1)
     valid &= rng.random((h, w)) >= p_graze ** 2
 
     edge = depth_edges(z, model.edge_jump)

@@ -27,61 +27,85 @@ def _palette(b: B.SceneBuilder, rng) -> dict[str, str]:
     wc = wall_colors[rng.integers(len(wall_colors))]
     kind = rng.random()
     if kind < 0.65:
-        m["wall"] = b.material("wall", {"type": "plaster", "color": wc, "amp": rng.uniform(0.05, 0.12),
-                                        "tile": 1.5, "seed": _seed(rng)}, roughness=0.9)
+        m["wall"] = b.material("wall",
+                               {"type": "plaster", "color": wc, "amp": rng.uniform(0.05, 0.12),
+                                "tile": 1.5, "seed": _seed(rng)}, roughness=0.9)
     elif kind < 0.9:  # a plain painted wall, as many real ones are
-        m["wall"] = b.material("wall", {"type": "plain", "color": wc, "tile": 2.0, "seed": _seed(rng)},
+        m["wall"] = b.material("wall",
+                               {"type": "plain", "color": wc, "tile": 2.0, "seed": _seed(rng)},
                                roughness=0.9)
     else:
         m["wall"] = b.material("wall", {"type": "tiles", "color": wc, "count": 8, "tile": 1.0,
                                         "seed": _seed(rng)}, roughness=0.3)
-    m["ceiling"] = b.material("ceiling", {"type": "plaster", "color": (0.95, 0.95, 0.94), "amp": 0.04,
-                                          "tile": 2.0, "seed": _seed(rng)}, roughness=0.95)
+    m["ceiling"] = b.material("ceiling",
+                              {"type": "plaster", "color": (0.95, 0.95, 0.94), "amp": 0.04,
+                               "tile": 2.0, "seed": _seed(rng)}, roughness=0.95)
     floor = rng.integers(3)
     if floor == 0:
         c = rng.uniform([0.45, 0.3, 0.18], [0.75, 0.55, 0.35])
-        m["floor"] = b.material("floor", {"type": "wood", "color": tuple(c), "color2": tuple(c * 0.82),
-                                          "rings": int(rng.integers(6, 14)), "tile": 1.2, "seed": _seed(rng)},
+        m["floor"] = b.material("floor",
+                                {"type": "wood", "color": tuple(c), "color2": tuple(c * 0.82),
+                                 "rings": int(rng.integers(6, 14)), "tile": 1.2,
+                                 "seed": _seed(rng)},
                                 roughness=0.5)
     elif floor == 1:
         c = rng.uniform(0.55, 0.9, 3)
-        m["floor"] = b.material("floor", {"type": "tiles", "color": tuple(c), "count": 4, "tile": 1.2,
-                                          "seed": _seed(rng)}, roughness=0.35)
+        m["floor"] = b.material("floor",
+                                {"type": "tiles", "color": tuple(c), "count": 4, "tile": 1.2,
+                                 "seed": _seed(rng)}, roughness=0.35)
     else:
-        m["floor"] = b.material("floor", {"type": "carpet", "color": tuple(rng.uniform(0.25, 0.6, 3)),
-                                          "tile": 1.0, "seed": _seed(rng)}, roughness=1.0)
+        m["floor"] = b.material("floor",
+                                {"type": "carpet", "color": tuple(rng.uniform(0.25, 0.6, 3)),
+                                 "tile": 1.0, "seed": _seed(rng)}, roughness=1.0)
     wood = rng.uniform([0.35, 0.2, 0.1], [0.8, 0.6, 0.4])
-    m["wood"] = b.material("wood", {"type": "wood", "color": tuple(wood), "color2": tuple(wood * 0.82),
-                                    "rings": 12, "tile": 0.8, "seed": _seed(rng)}, roughness=0.55)
-    m["white_wood"] = b.material("white_wood", {"type": "plain", "color": tuple(rng.uniform(0.75, 0.95, 3)),
-                                                "amp": 0.03, "tile": 1.0, "seed": _seed(rng)}, roughness=0.6)
-    m["door"] = b.material("door", {"type": "wood", "color": tuple(rng.uniform([0.5, 0.35, 0.2], [0.9, 0.8, 0.7])),
-                                    "rings": 18, "tile": 1.0, "seed": _seed(rng)}, roughness=0.6)
-    m["trim"] = b.material("trim", {"type": "plain", "color": (0.9, 0.9, 0.88), "tile": 1.0, "seed": _seed(rng)},
+    m["wood"] = b.material("wood",
+                           {"type": "wood", "color": tuple(wood), "color2": tuple(wood * 0.82),
+                            "rings": 12, "tile": 0.8, "seed": _seed(rng)}, roughness=0.55)
+    m["white_wood"] = b.material("white_wood",
+                                 {"type": "plain", "color": tuple(rng.uniform(0.75, 0.95, 3)),
+                                  "amp": 0.03, "tile": 1.0, "seed": _seed(rng)}, roughness=0.6)
+    m["door"] = b.material("door",
+                           {"type": "wood",
+                            "color": tuple(rng.uniform([0.5, 0.35, 0.2], [0.9, 0.8, 0.7])),
+                            "rings": 18, "tile": 1.0, "seed": _seed(rng)}, roughness=0.6)
+    m["trim"] = b.material("trim",
+                           {"type": "plain", "color": (0.9, 0.9, 0.88), "tile": 1.0,
+                            "seed": _seed(rng)},
                            roughness=0.5)
-    m["glass"] = b.material("glass", {"type": "window", "seed": _seed(rng)}, emission=rng.uniform(0.8, 1.5),
+    m["glass"] = b.material("glass", {"type": "window", "seed": _seed(rng)},
+                            emission=rng.uniform(0.8, 1.5),
                             ir_dropout=0.3)
-    m["metal"] = b.material("metal", {"type": "metal", "color": (0.6, 0.6, 0.62), "seed": _seed(rng)},
+    m["metal"] = b.material("metal",
+                            {"type": "metal", "color": (0.6, 0.6, 0.62), "seed": _seed(rng)},
                             roughness=0.3)
     fc = rng.uniform(0.15, 0.75, 3)
-    m["fabric"] = b.material("fabric", {"type": "fabric", "color": tuple(fc), "weave": 40, "tile": 0.4,
-                                        "seed": _seed(rng)}, roughness=1.0)
-    m["cushion"] = b.material("cushion", {"type": "fabric", "color": tuple(rng.uniform(0.2, 0.9, 3)),
-                                          "weave": 24, "tile": 0.3, "seed": _seed(rng)}, roughness=1.0)
+    m["fabric"] = b.material("fabric",
+                             {"type": "fabric", "color": tuple(fc), "weave": 40, "tile": 0.4,
+                              "seed": _seed(rng)}, roughness=1.0)
+    m["cushion"] = b.material("cushion",
+                              {"type": "fabric", "color": tuple(rng.uniform(0.2, 0.9, 3)),
+                               "weave": 24, "tile": 0.3, "seed": _seed(rng)}, roughness=1.0)
     m["sheet"] = b.material("sheet", {"type": "fabric", "color": tuple(rng.uniform(0.6, 0.95, 3)),
                                       "weave": 64, "tile": 0.5, "seed": _seed(rng)}, roughness=1.0)
-    m["screen"] = b.material("screen", {"type": "screen", "seed": _seed(rng)}, roughness=0.15, ir_dropout=0.5)
-    m["whiteboard"] = b.material("whiteboard", {"type": "whiteboard", "seed": _seed(rng)}, roughness=0.25)
-    m["rug"] = b.material("rug", {"type": "carpet", "color": tuple(rng.uniform(0.2, 0.7, 3)), "tile": 0.8,
-                                  "seed": _seed(rng)}, roughness=1.0)
-    m["cardboard"] = b.material("cardboard", {"type": "plaster", "color": (0.62, 0.47, 0.3), "amp": 0.1,
-                                              "tile": 0.5, "seed": _seed(rng)}, roughness=0.9)
-    m["pot"] = b.material("pot", {"type": "plain", "color": tuple(rng.uniform([0.5, 0.25, 0.15], [0.8, 0.5, 0.35])),
-                                  "amp": 0.05, "tile": 0.5, "seed": _seed(rng)}, roughness=0.7)
+    m["screen"] = b.material("screen", {"type": "screen", "seed": _seed(rng)}, roughness=0.15,
+                             ir_dropout=0.5)
+    m["whiteboard"] = b.material("whiteboard", {"type": "whiteboard", "seed": _seed(rng)},
+                                 roughness=0.25)
+    m["rug"] = b.material("rug",
+                          {"type": "carpet", "color": tuple(rng.uniform(0.2, 0.7, 3)), "tile": 0.8,
+                           "seed": _seed(rng)}, roughness=1.0)
+    m["cardboard"] = b.material("cardboard",
+                                {"type": "plaster", "color": (0.62, 0.47, 0.3), "amp": 0.1,
+                                 "tile": 0.5, "seed": _seed(rng)}, roughness=0.9)
+    m["pot"] = b.material("pot",
+                          {"type": "plain",
+                           "color": tuple(rng.uniform([0.5, 0.25, 0.15], [0.8, 0.5, 0.35])),
+                           "amp": 0.05, "tile": 0.5, "seed": _seed(rng)}, roughness=0.7)
     m["leaves"] = b.material("leaves", {"type": "leaves", "color": (0.18, 0.42, 0.12), "tile": 0.3,
                                         "seed": _seed(rng)}, roughness=0.8)
-    m["books"] = [b.material(f"book{i}", {"type": "plain", "color": tuple(rng.uniform(0.1, 0.85, 3)),
-                                          "amp": 0.04, "seed": _seed(rng)}, roughness=0.7) for i in range(5)]
+    m["books"] = [b.material(f"book{i}",
+                             {"type": "plain", "color": tuple(rng.uniform(0.1, 0.85, 3)),
+                              "amp": 0.04, "seed": _seed(rng)}, roughness=0.7) for i in range(5)]
     return m
 
 
@@ -134,7 +158,8 @@ def _living(b, rng, m):
     if rng.random() < 0.7:
         B.rug(b, rng, m["rug"])
     B.sofa(b, rng, m["fabric"], m["cushion"])
-    B.wall_item(b, rng, "tv", m["screen"], rng.uniform(0.9, 1.4), rng.uniform(0.55, 0.8), rng.uniform(0.9, 1.2),
+    B.wall_item(b, rng, "tv", m["screen"], rng.uniform(0.9, 1.4), rng.uniform(0.55, 0.8),
+                rng.uniform(0.9, 1.2),
                 rng.uniform(0.006, 0.01))
     B.cabinet(b, rng, m["wood"], m["white_wood"])
     B.shelf(b, rng, m["wood"], m["books"])
@@ -192,7 +217,8 @@ def _lshape(b, rng, m):
     B.sofa(b, rng, m["fabric"], m["cushion"])
     B.shelf(b, rng, m["wood"], m["books"])
     B.cabinet(b, rng, m["white_wood"], m["wood"])
-    B.wall_item(b, rng, "tv", m["screen"], rng.uniform(0.9, 1.3), rng.uniform(0.55, 0.75), rng.uniform(0.9, 1.2),
+    B.wall_item(b, rng, "tv", m["screen"], rng.uniform(0.9, 1.3), rng.uniform(0.55, 0.75),
+                rng.uniform(0.9, 1.2),
                 rng.uniform(0.006, 0.01))
     B.wall_item(b, rng, "whiteboard", m["whiteboard"], rng.uniform(1.0, 1.6), rng.uniform(0.8, 1.1),
                 rng.uniform(0.9, 1.1), rng.uniform(0.008, 0.012))

@@ -35,7 +35,8 @@ def write_render_inputs(scene: Scene, K: np.ndarray, poses: np.ndarray, names: l
     for name, m in scene.materials.items():
         path = tex / f"{name}.png"
         cv2.imwrite(str(path), make_texture(m.texture)[:, :, ::-1])
-        materials[name] = {"image": f"textures/{name}.png", "roughness": m.roughness, "emission": m.emission}
+        materials[name] = {"image": f"textures/{name}.png", "roughness": m.roughness,
+                           "emission": m.emission}
     arrays, objects = {}, []
     for i, mesh in enumerate(render_meshes(scene)):
         key = f"m{i}"
@@ -50,7 +51,8 @@ def write_render_inputs(scene: Scene, K: np.ndarray, poses: np.ndarray, names: l
         "width": int(size[0]), "height": int(size[1]), "samples": int(samples), "seed": int(seed),
         "threads": int(threads), "denoise": bool(denoise), "exposure": float(scene.exposure),
         "color_format": color_format, "quality": 92, "K": np.asarray(K).tolist(),
-        "frames": [{"name": n, "cam_to_world": np.asarray(p).tolist()} for n, p in zip(names, poses)],
+        "frames": [{"name": n, "cam_to_world": np.asarray(p).tolist()}
+                   for n, p in zip(names, poses)],
         "meshes": "meshes.npz", "objects": objects, "materials": materials, "lights": d["lights"],
     }
     path = work / "render.json"
@@ -58,7 +60,8 @@ def write_render_inputs(scene: Scene, K: np.ndarray, poses: np.ndarray, names: l
     return path
 
 
-def render_cycles(scene: Scene, K: np.ndarray, poses: np.ndarray, names: list[str], size, out_dir: Path,
+def render_cycles(scene: Scene, K: np.ndarray, poses: np.ndarray, names: list[str], size,
+                  out_dir: Path,
                   samples: int = 8, seed: int = 0, color_format: str = "png", threads: int = 2,
                   denoise: bool = True, progress: Callable[[int, int, float], None] | None = None
                   ) -> tuple[list[float], float]:
@@ -76,7 +79,8 @@ def render_cycles(scene: Scene, K: np.ndarray, poses: np.ndarray, names: list[st
                                    threads, denoise)
         cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cmd = [sys.executable, "-m", "lab.synth.blender_render", str(spec), str(rendered)]
-        proc = subprocess.Popen(cmd, cwd=str(REPO), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen(cmd, cwd=str(REPO), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT,
                                 text=True)
         seconds, tail = [], []
         assert proc.stdout is not None
@@ -89,13 +93,15 @@ def render_cycles(scene: Scene, K: np.ndarray, poses: np.ndarray, names: list[st
             else:
                 tail = (tail + [line.rstrip()])[-30:]
         if proc.wait() != 0 or len(seconds) != len(names):
-            raise RuntimeError("Cycles render failed (exit code %s; --renderer raster colours frames "
-                               "without Blender):\n%s" % (proc.returncode, "\n".join(tail)))
+            raise RuntimeError("Cycles render failed (exit code %s; --renderer raster colours "
+                               "frames without Blender):\n%s" % (proc.returncode, "\n".join(tail)))
         cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        params = [cv2.IMWRITE_PNG_COMPRESSION, 6] if color_format == "png" else [cv2.IMWRITE_JPEG_QUALITY, 92]
+        params = ([cv2.IMWRITE_PNG_COMPRESSION, 6] if color_format == "png"
+                  else [cv2.IMWRITE_JPEG_QUALITY, 92])
         for name in names:
             image = cv2.imread(str(rendered / f"{name}.color.png"), cv2.IMREAD_COLOR)
-            if image is None or not cv2.imwrite(str(Path(out_dir) / f"{name}.color.{color_format}"), image, params):
+            if image is None or not cv2.imwrite(str(Path(out_dir) / f"{name}.color.{color_format}"),
+                                                image, params):
                 raise RuntimeError(f"Cycles output for {name} is missing or cannot be written")
     cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     return seconds, cpu

@@ -9,12 +9,13 @@ World frame: metres, z up, floor at z = 0. Surfaces are of two sorts:
   window) or is planar clutter that is no plane instance (``plane_id`` -1, e.g. books).
 - :class:`Primitive`: a non-planar analytic surface (plane id -1) given in a local frame mapped to
   the world by ``world = centre + axes @ local``: ``ellipsoid`` (the unit sphere), ``cylinder`` and
-  ``cone`` (the side ``x^2 + y^2 = r(z)^2`` for z in [0, 1] with ``r(z) = r0 + (r1 - r0) z``, over the
-  angles ``theta`` in [theta0, theta1], optionally capped by discs at z = 0 and z = 1).
+  ``cone`` (the side ``x^2 + y^2 = r(z)^2`` for z in [0, 1] with ``r(z) = r0 + (r1 - r0) z``, over
+  the angles ``theta`` in [theta0, theta1], optionally capped by discs at z = 0 and z = 1).
 
 Texture coordinates (the same in the ray caster, the numpy shader and Cycles): a rect maps
-``(a, b) -> (a * uv_scale[0], b * uv_scale[1])``; a cylinder or cone ``(theta / 2pi, z) * uv_scale``;
-an ellipsoid ``(longitude / 2pi, latitude / pi + 1/2) * uv_scale``. Textures repeat.
+``(a, b) -> (a * uv_scale[0], b * uv_scale[1])``; a cylinder or cone
+``(theta / 2pi, z) * uv_scale``; an ellipsoid
+``(longitude / 2pi, latitude / pi + 1/2) * uv_scale``. Textures repeat.
 """
 
 from __future__ import annotations
@@ -145,7 +146,8 @@ class Scene:
             "exposure": self.exposure,
             "floor_boxes": [list(b) for b in self.floor_boxes],
             "plane_kinds": self.plane_kinds,
-            "rects": [{"origin": arr(r.origin), "u": arr(r.u), "v": arr(r.v), "plane_id": r.plane_id,
+            "rects": [{"origin": arr(r.origin), "u": arr(r.u), "v": arr(r.v),
+                       "plane_id": r.plane_id,
                        "kind": r.kind, "material": r.material, "uv_scale": list(r.uv_scale)}
                       for r in self.rects],
             "prims": [{"shape": p.shape, "centre": arr(p.centre), "axes": arr(p.axes),

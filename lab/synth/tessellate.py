@@ -17,7 +17,8 @@ def _grid_faces(nu: int, nv: int, offset: int = 0) -> np.ndarray:
     i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
     a = (i * (nv + 1) + j).ravel()
     b, c, d = a + (nv + 1), a + (nv + 1) + 1, a + 1
-    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int64) + offset
+    return np.concatenate([np.stack([a, b, c], 1),
+                           np.stack([a, c, d], 1)]).astype(np.int64) + offset
 
 
 def rect_grid(r: Rect, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -41,7 +42,8 @@ def prim_mesh(p: Primitive, n_theta: int, n_z: int, n_rings: int):
     if p.shape == "ellipsoid":
         lat = np.linspace(-np.pi / 2, np.pi / 2, n_z + 1)
         T, Lt = np.meshgrid(theta, lat, indexing="ij")
-        L = np.stack([np.cos(Lt) * np.cos(T), np.cos(Lt) * np.sin(T), np.sin(Lt)], -1).reshape(-1, 3)
+        L = np.stack([np.cos(Lt) * np.cos(T), np.cos(Lt) * np.sin(T), np.sin(Lt)],
+                     -1).reshape(-1, 3)
         uv = np.stack([T / (2 * np.pi), Lt / np.pi + 0.5], -1).reshape(-1, 2)
         parts.append((L, _grid_faces(n_theta, n_z), uv, L.copy()))
     else:
@@ -58,7 +60,8 @@ def prim_mesh(p: Primitive, n_theta: int, n_z: int, n_rings: int):
                 continue
             rho = np.linspace(0, 1, n_rings + 1)
             T, Rh = np.meshgrid(theta, rho, indexing="ij")
-            L = np.stack([r * Rh * np.cos(T), r * Rh * np.sin(T), np.full_like(T, zc)], -1).reshape(-1, 3)
+            L = np.stack([r * Rh * np.cos(T), r * Rh * np.sin(T), np.full_like(T, zc)],
+                         -1).reshape(-1, 3)
             uv = np.stack([0.5 + 0.5 * L[:, 0] / rmax, 0.5 + 0.5 * L[:, 1] / rmax], -1)
             g = np.tile([0.0, 0.0, -1.0 if idx == 0 else 1.0], (len(L), 1))
             parts.append((L, _grid_faces(n_theta, n_rings), uv, g))
@@ -94,14 +97,16 @@ def gt_mesh(scene: Scene, spacing: float = 0.02):
     Vs, Fs, ids, surf, off = [], [], [], [], 0
     for i, r in enumerate(scene.rects):
         V, F = rect_grid(r, spacing)
-        Vs.append(V), Fs.append(F + off), ids.append(np.full(len(V), r.plane_id)), surf.append(np.full(len(V), i))
+        (Vs.append(V), Fs.append(F + off), ids.append(np.full(len(V), r.plane_id)),
+         surf.append(np.full(len(V), i)))
         off += len(V)
     for j, p in enumerate(scene.prims):
         V, F, _, _ = prim_mesh(p, *_prim_resolution(p, spacing))
         Vs.append(V), Fs.append(F + off), ids.append(np.full(len(V), -1))
         surf.append(np.full(len(V), len(scene.rects) + j))
         off += len(V)
-    return (np.concatenate(Vs), np.concatenate(Fs).astype(np.int32), np.concatenate(ids).astype(np.int32),
+    return (np.concatenate(Vs), np.concatenate(Fs).astype(np.int32),
+            np.concatenate(ids).astype(np.int32),
             np.concatenate(surf).astype(np.int32))
 
 
@@ -127,6 +132,7 @@ def render_meshes(scene: Scene) -> list[dict]:
         for V, F, uv, N in parts:
             Vs.append(V), Fs.append(F + off), UVs.append(uv), Ns.append(N)
             off += len(V)
-        out.append({"material": mat, "smooth": smooth, "v": np.concatenate(Vs), "f": np.concatenate(Fs),
+        out.append({"material": mat, "smooth": smooth, "v": np.concatenate(Vs),
+                    "f": np.concatenate(Fs),
                     "uv": np.concatenate(UVs), "n": np.concatenate(Ns)})
     return out

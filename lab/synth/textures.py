@@ -129,7 +129,8 @@ def _whiteboard(rng, rec, n):
     img = np.full((n, n, 3), 0.93) * (1 + 0.01 * _noise(rng, n, 1.0)[..., None])
     yy, xx = np.mgrid[0:n, 0:n] / n
     for _ in range(rng.integers(3, 8)):
-        col = [(0.1, 0.2, 0.7), (0.7, 0.1, 0.1), (0.05, 0.05, 0.05), (0.1, 0.5, 0.2)][rng.integers(4)]
+        col = [(0.1, 0.2, 0.7), (0.7, 0.1, 0.1), (0.05, 0.05, 0.05),
+               (0.1, 0.5, 0.2)][rng.integers(4)]
         p = rng.uniform(0.1, 0.9, 2)
         d = rng.uniform(-1, 1, 2)
         for _ in range(rng.integers(3, 9)):

@@ -1,4 +1,5 @@
-"""Plane-sweep multi-view stereo: depth for posed colour images that have none (NOTES.md step 1).
+"""Plane-sweep multi-view stereo: depth for posed colour images that have none (docs/METHOD.md,
+Depth).
 
 Per reference keyframe (all in torch, CPU by default, CUDA when asked for):
 

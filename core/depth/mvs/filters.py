@@ -1,6 +1,6 @@
 """Box and guided filters over stacks of images (reflect-101 borders on every device).
 
-On the CPU the box filter is OpenCV's (running sums, SIMD; 5-10x faster than torch's pooling
+On the CPU the box filter is OpenCV's (running sums, SIMD; much faster than torch's pooling
 there); elsewhere torch's separable average pooling. Both give the same numbers up to rounding.
 """
 

@@ -41,8 +41,8 @@ def select_sources(refs: np.ndarray, Ks: np.ndarray, poses: np.ndarray, size: tu
 
     score = overlap * min(baseline / target, target / baseline) * exp(-angle^2 / 2 angle_scale^2)
     (best at the target baseline, falling off for shorter and longer ones and for turned views);
-    frames under ``min_baseline`` or ``min_overlap`` are never chosen. Returns one index array per reference, best first (possibly
-    empty).
+    frames under ``min_baseline`` or ``min_overlap`` are never chosen. Returns one index array per
+    reference, best first (possibly empty).
     """
     refs = np.asarray(refs, int)
     cand = np.arange(len(poses)) if candidates is None else np.asarray(candidates, int)

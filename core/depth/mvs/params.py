@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-DEFAULT_DEPTH_RANGE = (0.25, 5.0)  # metres, NOTES.md step 1
+DEFAULT_DEPTH_RANGE = (0.25, 5.0)  # metres, the paper's (docs/METHOD.md, Depth)
 
 
 @dataclass
@@ -18,8 +18,8 @@ class MVSParams:
     angle_scale_deg: float = 15.0  # sources turned by this much from the keyframe score 0.61x
     min_baseline: float = 0.02  # metres; closer frames are not used as sources
     min_overlap: float = 0.5  # fraction of the keyframe's frustum a source must see
-    ncc_radius: int = 4  # matching window (2r+1)^2 (4 better than 3 on val)
-    guide_radius: int = 9  # guided-filter aggregation window (9 better than 6 on val)
+    ncc_radius: int = 4  # matching window (2r+1)^2
+    guide_radius: int = 9  # guided-filter aggregation window
     guide_eps: float = 1e-3  # guided-filter regulariser on grey variance (images in [0, 1])
     # Photometric confidence: aggregated 1-NCC at the minimum, margin to the best cost outside
     # +-2 bins, and the reference window's grey standard deviation.
@@ -32,8 +32,8 @@ class MVSParams:
     consistency_pixels: float = 1.5  # reprojection error, pixels
     consistency_rel_depth: float = 0.02  # relative depth difference
     memory_budget_bytes: int | None = None  # None: core.runtime.default_memory_budget()
-    # torch threads during the sweep on the CPU (None: unchanged). One thread was faster than two
-    # on the shared 2-core machine (1.4-1.6 s vs 2.2 s per 256x192 keyframe at load ~6).
+    # torch threads during the sweep on the CPU (None: unchanged). One: two threads wait on each
+    # other when other work shares the cores (docs/METHOD.md, Tuning history).
     cpu_threads: int | None = 1
 
     def check(self) -> "MVSParams":
