@@ -54,10 +54,10 @@ def merge_planes(objects: list[bpy.types.Object]) -> bpy.types.Object:
     points, sizes, loops, base = [], [], [], 0
     for obj in objects:  # one step per plane
         pts = capture_vertices(obj)
-        s, l = polygons(obj.data)
+        s, corners = polygons(obj.data)
         points.append(pts)
         sizes.append(s)
-        loops.append(l + base)
+        loops.append(corners + base)
         base += len(pts)
     points = np.concatenate(points)
     normal, offset = _fit(points, plane_of(target)[0], f"merging into '{target.name}'")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 
-PAPER_PLANAR_THRESHOLD = 0.25  # docs/METHOD.md, fusion: the planar mask
+PAPER_PLANAR_THRESHOLD = 0.25  # docs/METHOD.md, Fusion: the planar mask
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,7 @@ class ReconstructionConfig:
     scale: float = option(1.0, "metres per capture unit (for captures whose poses are not "
                                "metric, such as COLMAP)", group="capture", min=0.0,
                           min_exclusive=True, soft_max=100.0)
-    # Keyframes (docs/METHOD.md, keyframes).
+    # Keyframes (docs/METHOD.md, Keyframes).
     keyframe_translation: float = option(
         MIN_TRANSLATION_M, "camera motion that makes a new keyframe", label="Keyframe Distance",
         group="keyframes", unit="m", min=0.0, soft_max=1.0)
@@ -121,7 +121,7 @@ class ReconstructionConfig:
         group="keyframes", unit="deg", min=0.0, max=180.0)
     max_keyframes: int = option(0, "thin the keyframes evenly to at most this many (0: no limit)",
                                 group="keyframes", min=0, soft_max=1000)
-    # Depth (docs/METHOD.md, depth).
+    # Depth (docs/METHOD.md, Depth).
     depth: str = option("auto", "where the fused depth comes from", group="depth",
                         choices=DEPTH_CHOICES)
     max_width: int = option(640, "working image width (height keeps the aspect ratio)",
@@ -132,7 +132,7 @@ class ReconstructionConfig:
     max_depth: float = option(3.0, "depth readings farther than this are ignored",
                               group="depth", unit="m", min=0.0, min_exclusive=True,
                               max=100.0, soft_max=10.0)
-    # TSDF fusion (docs/METHOD.md, fusion).
+    # TSDF fusion (docs/METHOD.md, Fusion).
     voxel_size: float = option(0.04, "TSDF voxel edge; smaller keeps finer detail but needs more "
                                      "memory and time", group="fusion", unit="m", min=0.005,
                                max=1.0, soft_max=0.2)
@@ -149,14 +149,14 @@ class ReconstructionConfig:
     memory_budget_gib: float = option(0.0, "refuse volumes and image stacks larger than this "
                                            "(0: half the free memory, at most 4 GiB)",
                                       group="fusion", unit="GiB", min=0.0, max=1e4)
-    # Per-scene MLP (docs/METHOD.md, embeddings).
+    # Per-scene MLP (docs/METHOD.md, Embeddings).
     mlp_iterations: int = option(100, "per-scene MLP, offline schedule: optimisation steps",
                                  group="embeddings", min=1, max=100_000)
     mlp_frames: int = option(16, "per-scene MLP, offline schedule: keyframes drawn per step",
                              group="embeddings", min=1, max=10_000)
     mlp_frequencies: int = option(12, "per-scene MLP: harmonic encoding frequencies",
                                   group="embeddings", min=1, max=32)
-    # Grouping (docs/METHOD.md, grouping).
+    # Grouping (docs/METHOD.md, Grouping).
     embedding_radius: float = option(0.7, "AirPlanes RANSAC: inlier radius in embedding space",
                                      group="grouping", min=0.0, min_exclusive=True, max=10.0)
     embedding_normal_threshold: float = option(
@@ -165,7 +165,7 @@ class ReconstructionConfig:
     merge_embedding_distance: float = option(
         0.2, "planes whose median embeddings are closer than this are merged", group="grouping",
         min=0.0, max=10.0)
-    # Online mode (docs/METHOD.md, online).
+    # Online mode (docs/METHOD.md, Online).
     online: bool = option(False, "incremental: keyframes in order, planes by mean-shift, a "
                                  "partial result every --online-every keyframes (method "
                                  "airplanes only)", label="Online (live planes)", group="online")
@@ -192,7 +192,7 @@ class ReconstructionConfig:
     def planar_mask_threshold(self) -> float:
         """The planar threshold in use: the one given, else the paper's 0.25 for cues that carry
         a learned or ground-truth planar probability, and 0 (keep everything) for the
-        training-free cues (docs/METHOD.md, fusion)."""
+        training-free cues (docs/METHOD.md, Fusion)."""
         if self.planar_threshold is not None:
             return self.planar_threshold
         return PAPER_PLANAR_THRESHOLD if self.cues in ("oracle", "learned") else 0.0

@@ -15,7 +15,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BPY42 = "bpy==4.2.0"
-# 0.19, not 0.20: 0.20's legacy ScalableTSDFVolume returns an almost empty mesh (shared/PEERS.md).
+# 0.19, not 0.20: 0.20.0's legacy ScalableTSDFVolume returns an almost empty mesh (38 vertices on
+# 7-Scenes RedKitchen at 4 cm, none at 2 cm); 0.19's legacy class works.
 OPEN3D_PEER = "open3d-cpu==0.19.0"
 
 

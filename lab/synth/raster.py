@@ -73,10 +73,10 @@ def radiance(geom: Geometry, textures: TextureSet, K: np.ndarray, pose: np.ndarr
         ldir = L / np.sqrt(d2)[:, None]
         cos_s = np.clip(np.einsum("ij,ij->i", N, ldir), 0, None)
         if li.kind == "area":
-            I = li.power / np.pi * np.clip(-(ldir @ li.direction), 0, None)
+            intensity = li.power / np.pi * np.clip(-(ldir @ li.direction), 0, None)
         else:
-            I = li.power / (4 * np.pi)
-        E += (I * cos_s / d2)[:, None] * np.asarray(li.color)
+            intensity = li.power / (4 * np.pi)
+        E += (intensity * cos_s / d2)[:, None] * np.asarray(li.color)
     out = np.where((emission > 0)[:, None], albedo * emission[:, None], albedo / np.pi * E)
     out[~hit] = 0.0
     out = out.reshape(h * s, w * s, 3)
