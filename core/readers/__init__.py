@@ -25,7 +25,7 @@ from typing import Callable, NamedTuple
 
 from ..capture import Capture
 from ..errors import CaptureError
-from . import arkit, colmap, frame_layout, nerfstudio, record3d, scannet
+from . import arkit, colmap, frame_layout, nerfstudio, record3d, replica, scannet, tum
 
 
 class Reader(NamedTuple):
@@ -44,6 +44,8 @@ READERS: list[Reader] = [
     Reader("arkit", arkit.looks_like, arkit.read, arkit.LOOKS_FOR),
     Reader("record3d", record3d.looks_like, record3d.read, record3d.LOOKS_FOR),
     Reader("colmap", colmap.looks_like, colmap.read, colmap.LOOKS_FOR),
+    Reader("tum", tum.looks_like, tum.read, tum.LOOKS_FOR),
+    Reader("replica", replica.looks_like, replica.read, replica.LOOKS_FOR),
 ]
 
 
