@@ -14,9 +14,11 @@ Conventions converted: COLMAP stores world-to-camera ``qw qx qy qz tx ty tz`` (q
 first); the pose here is its inverse. COLMAP's camera axes are OpenCV's already, but its pixel
 coordinates put the centre of the top-left pixel at (0.5, 0.5), so ``cx_opencv = cx - 0.5``.
 
-Cameras: PINHOLE, SIMPLE_PINHOLE as they are; SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV and
-OPENCV_FISHEYE are undistorted into the cache (:mod:`core.readers.undistort`) unless the dense
-workspace's undistorted images are used; other models are refused, naming the model.
+Cameras: PINHOLE, SIMPLE_PINHOLE as they are; SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV,
+OPENCV_FISHEYE, SIMPLE_RADIAL_FISHEYE and RADIAL_FISHEYE (``f cx cy k`` / ``f cx cy k1 k2``: the
+equidistant fisheye with one or two of OpenCV's four terms) are undistorted into the cache
+(:mod:`core.readers.undistort`; fisheyes get a wider K that keeps their field of view) unless the
+dense workspace's undistorted images are used; other models are refused, naming the model.
 
 Scale: a COLMAP reconstruction has an arbitrary scale, and its depth maps share it, so
 ``metadata["metric"]`` is False and poses and depth are in model units (``depth_scale`` 1.0).
@@ -85,7 +87,8 @@ def camera_intrinsics(cam: Camera, where: str) -> tuple[np.ndarray, Distortion |
     """K in OpenCV's pixel convention and the lens distortion of a COLMAP camera."""
     p = cam.params
     m = cam.model
-    if m in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL"):
+    if m in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEYE",
+             "RADIAL_FISHEYE"):
         fx = fy = p[0]
         cx, cy = p[1], p[2]
     elif m in ("PINHOLE", "OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV"):
@@ -93,13 +96,17 @@ def camera_intrinsics(cam: Camera, where: str) -> tuple[np.ndarray, Distortion |
     else:
         raise CaptureError(f"{where}: camera {cam.id} uses the {m} model, which is not supported "
                            "(PINHOLE, SIMPLE_PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV, "
-                           "OPENCV_FISHEYE are); undistort with COLMAP's image_undistorter first")
+                           "OPENCV_FISHEYE, SIMPLE_RADIAL_FISHEYE, RADIAL_FISHEYE are); undistort "
+                           "with COLMAP's image_undistorter first")
     dist = {
         "SIMPLE_RADIAL": lambda: Distortion("opencv", (p[3], 0.0, 0.0, 0.0)),
         "RADIAL": lambda: Distortion("opencv", (p[3], p[4], 0.0, 0.0)),
         "OPENCV": lambda: Distortion("opencv", tuple(p[4:8])),
         "FULL_OPENCV": lambda: Distortion("opencv", tuple(p[4:12])),
         "OPENCV_FISHEYE": lambda: Distortion("fisheye", tuple(p[4:8])),
+        # COLMAP's fisheye models: OpenCV's equidistant one with fewer terms.
+        "SIMPLE_RADIAL_FISHEYE": lambda: Distortion("fisheye", (p[3], 0.0, 0.0, 0.0)),
+        "RADIAL_FISHEYE": lambda: Distortion("fisheye", (p[3], p[4], 0.0, 0.0)),
     }.get(m, lambda: None)()
     K = pinhole(fx, fy, cx - HALF_PIXEL, cy - HALF_PIXEL)
     K = validate_intrinsics(K, (cam.width, cam.height), f"{where} (camera {cam.id})")

@@ -266,7 +266,12 @@ def test_nerfstudio_distortion_is_undistorted(tmp_path, model):
     (root / "transforms.json").write_text(json.dumps(meta))
     cap = read_capture(root)
     f = cap.frames[0]
-    assert np.array_equal(f.K, K) and f.color_path != root / "images" / "a.png"
+    if model == "OPENCV_FISHEYE":  # a wider K that keeps the fisheye's field of view
+        assert f.K[0, 0] < K[0, 0] and f.K[1, 1] < K[1, 1]
+        pinhole = (f.K @ X[0])[:2] / X[0, 2]
+    else:
+        assert np.array_equal(f.K, K)
+    assert f.color_path != root / "images" / "a.png"
     assert str(tmp_path / "cache") in str(f.color_path) and "undistorted" in cap.metadata
     assert np.linalg.norm(_blob_centre(load_color(f), pinhole) - pinhole) < 0.3
     # Depth is remapped the same way, nearest-neighbour, at its own resolution.
