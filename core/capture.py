@@ -30,6 +30,9 @@ class Frame:
     depth_path: Path | None = None
     depth_K: np.ndarray | None = None  # 3x3 intrinsics of the depth image
     depth_size: tuple[int, int] | None = None  # (width, height)
+    # Per-pixel confidence of the depth image (same pixels), raw values of
+    # ``Capture.confidence_levels``; None where the format has none.
+    confidence_path: Path | None = None
 
 
 @dataclass
@@ -42,6 +45,9 @@ class Capture:
     depth_scale: float = 0.001
     depth_invalid: tuple[int, ...] = (0, 65535)
     metadata: dict = field(default_factory=dict)
+    # Raw confidence values that mean ARKit's levels low, medium, high (ARKit, Record3D:
+    # 0, 1, 2); a pixel's level is the highest whose value it reaches.
+    confidence_levels: tuple[int, int, int] = (0, 1, 2)
 
     @property
     def has_depth(self) -> bool:

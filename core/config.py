@@ -132,6 +132,10 @@ class ReconstructionConfig:
     max_depth: float = option(3.0, "depth readings farther than this are ignored",
                               group="depth", unit="m", min=0.0, min_exclusive=True,
                               max=100.0, soft_max=10.0)
+    min_depth_confidence: int = option(
+        0, "drop depth pixels less confident than this (0 keeps all, 1 drops ARKit's low, 2 keeps "
+           "only high) where the capture has confidence maps (Record3D, Polycam, ARKitScenes)",
+        group="depth", min=0, max=2)
     # TSDF fusion (docs/METHOD.md, Fusion).
     voxel_size: float = option(0.04, "TSDF voxel edge; smaller keeps finer detail but needs more "
                                      "memory and time", group="fusion", unit="m", min=0.005,

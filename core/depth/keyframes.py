@@ -53,7 +53,7 @@ def load_keyframe_depth(capture: Capture, keep: list[int], config: Reconstructio
     depths = np.empty((n, size[1], size[0]), np.float32)
     Ks = np.empty((n, 3, 3))
     for i, frame in enumerate(keyframes.frames):  # one image file per step
-        depths[i] = load_depth(keyframes, frame, size)
+        depths[i] = load_depth(keyframes, frame, size, config.min_depth_confidence)
         Ks[i] = depth_intrinsics(frame, size)
         if progress is not None and i % 8 == 0:
             progress.update(i / n, f"depth {i + 1}/{n}")

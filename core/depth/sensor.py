@@ -10,8 +10,10 @@ from ..errors import CaptureError
 from ..imageio import read_image
 
 
-def load_depth(capture: Capture, frame: Frame, size: tuple[int, int] | None = None) -> np.ndarray:
-    """Depth in metres as float32 (h, w), 0 where invalid, resized (nearest) to ``size`` (w, h)."""
+def load_depth(capture: Capture, frame: Frame, size: tuple[int, int] | None = None,
+               min_confidence: int = 0) -> np.ndarray:
+    """Depth in metres as float32 (h, w), 0 where invalid or less confident than
+    ``min_confidence`` (see :func:`drop_low_confidence`), resized (nearest) to ``size`` (w, h)."""
     if frame.depth_path is None:
         raise CaptureError(f"frame {frame.name} has no depth image")
     raw = read_image(frame.depth_path, cv2.IMREAD_UNCHANGED, "depth image")
@@ -23,9 +25,24 @@ def load_depth(capture: Capture, frame: Frame, size: tuple[int, int] | None = No
         valid &= raw != bad
     depth = np.where(valid, raw.astype(np.float32) * np.float32(capture.depth_scale), np.float32(0))
     depth[~np.isfinite(depth)] = 0
+    drop_low_confidence(capture, frame, depth, min_confidence)
     if size is not None and tuple(size) != depth.shape[::-1]:
         depth = cv2.resize(depth, tuple(size), interpolation=cv2.INTER_NEAREST)
     return depth
+
+
+def drop_low_confidence(capture: Capture, frame: Frame, depth: np.ndarray,
+                        min_confidence: int) -> None:
+    """Zero, in place, the depth whose confidence level (0 low, 1 medium, 2 high: ARKit's) is
+    below ``min_confidence``; frames without a confidence map keep all their depth."""
+    if min_confidence <= 0 or frame.confidence_path is None:
+        return
+    raw = read_image(frame.confidence_path, cv2.IMREAD_UNCHANGED, "confidence map")
+    raw = raw[..., 0] if raw.ndim == 3 else raw
+    if raw.shape != depth.shape:
+        raw = cv2.resize(raw, depth.shape[::-1], interpolation=cv2.INTER_NEAREST)
+    level = np.searchsorted(np.asarray(capture.confidence_levels), raw, side="right") - 1
+    depth[level < min_confidence] = 0
 
 
 def depth_intrinsics(frame: Frame, size: tuple[int, int]) -> np.ndarray:

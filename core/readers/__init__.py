@@ -25,7 +25,18 @@ from typing import Callable, NamedTuple
 
 from ..capture import Capture
 from ..errors import CaptureError
-from . import arkit, colmap, frame_layout, nerfstudio, record3d, replica, scannet, tum
+from . import (
+    arkit,
+    arkitscenes,
+    colmap,
+    frame_layout,
+    nerfstudio,
+    polycam,
+    record3d,
+    replica,
+    scannet,
+    tum,
+)
 
 
 class Reader(NamedTuple):
@@ -46,6 +57,8 @@ READERS: list[Reader] = [
     Reader("colmap", colmap.looks_like, colmap.read, colmap.LOOKS_FOR),
     Reader("tum", tum.looks_like, tum.read, tum.LOOKS_FOR),
     Reader("replica", replica.looks_like, replica.read, replica.LOOKS_FOR),
+    Reader("polycam", polycam.looks_like, polycam.read, polycam.LOOKS_FOR),
+    Reader("arkitscenes", arkitscenes.looks_like, arkitscenes.read, arkitscenes.LOOKS_FOR),
 ]
 
 
