@@ -7,6 +7,10 @@
     rgbd/<i>.jpg   colour, w x h
     rgbd/<i>.depth depth, dw x dh float32 metres, LZFSE-compressed; or rgbd/<i>.exr (float metres)
                    or rgbd/<i>.png (16-bit millimetres)
+    rgbd/<i>.conf  optional depth confidence, dw x dh uint8 (ARKit's 0, 1, 2), LZFSE-compressed
+
+The app's shared ``.r3d`` file is this folder zipped (``metadata`` without an extension), read by
+:mod:`core.readers.record3d_zip`.
 
 Conventions converted: the poses are ARKit camera-to-world (quaternion x y z w, scalar last) with
 OpenGL camera axes, converted to OpenCV axes; the world is ARKit's (metres, +y up:
@@ -27,7 +31,7 @@ import numpy as np
 
 from ..capture import Capture, Frame, scale_intrinsics, validate_intrinsics, validate_pose
 from ..errors import CaptureError
-from .cache import capture_cache, exr_depth_tiffs, float_depth_tiff
+from .cache import capture_cache, derived_path, exr_depth_tiffs, float_depth_tiff, write_image
 from .common import (
     GL_TO_CV,
     as_matrix,
@@ -81,6 +85,29 @@ def _decode_depth(decompress, size: tuple[int, int]):
     return decode
 
 
+def _confidence_paths(cache: Path, rgbd: Path, indices: list[int], decompress,
+                      size: tuple[int, int]) -> list[Path | None]:
+    """8-bit PNGs (in the cache) of the ``rgbd/<i>.conf`` maps: LZFSE-compressed uint8, dw x dh,
+    ARKit's levels 0 low, 1 medium, 2 high; None for every frame when a map is missing."""
+    sources = [rgbd / f"{i}.conf" for i in indices]
+    if not all(p.is_file() for p in sources):
+        return [None] * len(indices)
+    out = []
+    for src in sources:
+        dst = derived_path(cache, "confidence", src, ".png")
+        if not dst.is_file():
+            try:
+                data = decompress(src.read_bytes())
+            except Exception as exc:  # noqa: BLE001 - the decoder's own error types vary
+                raise CaptureError(f"{src}: cannot decompress LZFSE confidence ({exc})") from None
+            if len(data) != size[0] * size[1]:
+                raise CaptureError(f"{src}: confidence holds {len(data)} values, not "
+                                   f"{size[0]}x{size[1]} (dw x dh in the metadata)")
+            write_image(dst, np.frombuffer(data, np.uint8).reshape(size[1], size[0]))
+        out.append(dst)
+    return out
+
+
 def read(path: Path) -> Capture:
     root = _root(path)
     if root is None:
@@ -130,6 +157,9 @@ def read(path: Path) -> Capture:
     elif has["depth"]:
         warnings.append("rgbd/*.depth is LZFSE-compressed and no LZFSE decoder is installed "
                         "(pip install pyliblzfse): the capture is colour-only")
+    confidence = [None] * len(indices)
+    if has["depth"] and decompress is not None:
+        confidence = _confidence_paths(cache, rgbd, indices, decompress, depth_size)
     if depth_paths is not None:
         depth_size = image_size(depth_paths[0])
     depth_K = scale_intrinsics(K, size, depth_size) if depth_paths is not None else None
@@ -145,7 +175,8 @@ def read(path: Path) -> Capture:
             check_size(depth_path, depth_size, "depth image")
         frames.append(Frame(name=str(i), color_path=color_path, K=K, cam_to_world=pose,
                             color_size=size, depth_path=depth_path, depth_K=depth_K,
-                            depth_size=depth_size if depth_path is not None else None))
+                            depth_size=depth_size if depth_path is not None else None,
+                            confidence_path=confidence[k]))
     return Capture(root=root, format="record3d", frames=frames, depth_scale=depth_scale,
                    depth_invalid=depth_invalid,
                    metadata={"metric": True, "up": [0.0, 1.0, 0.0], "warnings": warnings})
