@@ -103,7 +103,8 @@ class WorkerJob:
     EOF_WAIT_S = 2.0
 
     def __init__(self, argv: Sequence[str], cwd: str | os.PathLike | None = None,
-                 env: Mapping[str, str] | None = None, stderr_lines: int = 40):
+                 env: Mapping[str, str] | None = None, stderr_lines: int = 40,
+                 stdout_lines: int = 40):
         self.argv = [str(a) for a in argv]
         self.cwd = None if cwd is None else str(cwd)
         self.env = dict(env) if env is not None else None
@@ -114,7 +115,7 @@ class WorkerJob:
         self._proc: subprocess.Popen | None = None
         self._queue: queue.Queue = queue.Queue()
         self._stderr: collections.deque[str] = collections.deque(maxlen=stderr_lines)
-        self._stdout_log: collections.deque[str] = collections.deque(maxlen=stderr_lines)
+        self._stdout_log: collections.deque[str] = collections.deque(maxlen=stdout_lines)
         self._threads: list[threading.Thread] = []
         self._last: WorkerMessage | None = None  # the last done/error message
         self._eof = False
@@ -157,6 +158,16 @@ class WorkerJob:
     @property
     def running(self) -> bool:
         return self._proc is not None and self.result is None
+
+    @property
+    def last_output(self) -> str:
+        """The newest stdout line that is not a protocol message (pip's, a log line), or ""."""
+        log = self._stdout_log
+        return log[-1] if log else ""
+
+    def stdout_text(self) -> str:
+        """The plain stdout lines kept (``stdout_lines`` of them), joined."""
+        return "\n".join(self._stdout_log)
 
     def stderr_tail(self, lines: int | None = None) -> str:
         tail = list(self._stderr)

@@ -8,10 +8,12 @@ scikit-image...).
 Which interpreter, first match wins:
 
 1. the path set in the extension's preferences ("Worker Python"), when not empty;
-2. ``.venv/bin/python`` (``.venv\\Scripts\\python.exe`` on Windows) next to the extension's source,
+2. the environment that the preferences' *Set Up Worker* button made in the extension's user
+   folder (``worker_setup.py``), when it exists;
+3. ``.venv/bin/python`` (``.venv\\Scripts\\python.exe`` on Windows) next to the extension's source,
    i.e. the repository's own environment when Blender runs the extension from a checkout;
-3. the environment variable ``AIRPLANES_PYTHON``;
-4. ``sys.executable``: Blender's own Python (or the Python that imported the bpy module), which
+4. the environment variable ``AIRPLANES_PYTHON``;
+5. ``sys.executable``: Blender's own Python (or the Python that imported the bpy module), which
    only works when the engine's dependencies are installed into it.
 """
 
@@ -47,10 +49,14 @@ def _absolute(python: str) -> str:
     return shutil.which(python) or python
 
 
-def resolve_python(configured: str = "") -> tuple[str, str]:
-    """``(interpreter, where it came from)`` following the order in this module's docstring."""
+def resolve_python(configured: str = "", created: str | os.PathLike | None = None
+                   ) -> tuple[str, str]:
+    """``(interpreter, where it came from)`` following the order in this module's docstring;
+    ``created`` is the interpreter of the environment Set Up Worker makes (may not exist)."""
     if configured.strip():
         return _absolute(configured), "preferences"
+    if created is not None and Path(created).exists():
+        return str(created), "Set Up Worker environment"
     venv = _venv_python(extension_root())
     if venv.exists():
         return str(venv), "repository .venv"

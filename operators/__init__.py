@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import edit_planes, export_planes
+from . import edit_planes, export_planes, worker_setup
 from .import_capture import AIRPLANES_OT_import_capture, file_handler_class, menu_func_import
 from .import_result import AIRPLANES_OT_import_result
 from .import_result import menu_func_import as menu_func_import_result
@@ -13,6 +13,7 @@ from .reconstruct import AIRPLANES_OT_cancel, AIRPLANES_OT_reconstruct
 _FILE_HANDLER = file_handler_class()
 CLASSES = (AIRPLANES_OT_import_result, AIRPLANES_OT_import_capture, AIRPLANES_OT_reconstruct,
            AIRPLANES_OT_cancel) + edit_planes.CLASSES + export_planes.CLASSES + (
+               worker_setup.CLASSES) + (
                (_FILE_HANDLER,) if _FILE_HANDLER is not None else ())
 
 

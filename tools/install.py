@@ -1,6 +1,9 @@
 """Set up everything and run the main job on the shipped sample: ``python3 tools/install.py``.
 
-1. creates ``.venv`` with the worker's and Blender's dependencies (tools/envs.py);
+1. creates ``.venv`` with the worker's and Blender's dependencies (tools/envs.py:
+   requirements.txt, which includes requirements-worker.txt); ``--torch-index URL`` installs
+   torch from that wheel index first, e.g. the CPU-only build (``--torch-index cpu`` for
+   https://download.pytorch.org/whl/cpu), as the extension's Set Up Worker button can;
 2. builds the extension zip and installs it into Blender (the bpy module in ``.venv``, and the
    ``blender`` on PATH when there is one), with the worker's Python saved in its preferences;
 3. reconstructs ``samples/simple-room`` through the extension's own operators, writing
@@ -19,13 +22,19 @@ from pathlib import Path
 
 from envs import REPO, ensure_main_venv
 
+CPU_TORCH_INDEX = "https://download.pytorch.org/whl/cpu"  # as airplanes_blender/worker_setup.py
+
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="tools/install.py", description=__doc__.splitlines()[0])
     p.add_argument("--capture", type=Path, default=REPO / "samples" / "simple-room")
     p.add_argument("--out", type=Path, default=REPO / "out" / "demo")
+    p.add_argument("--torch-index", default="", metavar="URL",
+                   help="install torch from this wheel index first ('cpu': the CPU-only build, "
+                        f"{CPU_TORCH_INDEX}); default: torch from the default index")
     args = p.parse_args(argv)
-    python = ensure_main_venv()
+    index = CPU_TORCH_INDEX if args.torch_index == "cpu" else args.torch_index
+    python = ensure_main_venv(torch_index=index or None)
     name = args.capture.resolve().name
     blend, png = args.out / f"{name}.blend", args.out / f"{name}.png"
     headless = [str(REPO / "tools" / "headless.py"), str(args.capture), "--blend", str(blend),

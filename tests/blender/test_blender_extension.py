@@ -29,6 +29,8 @@ def test_zip_holds_the_extension_and_nothing_else(extension_zip):
                       "lab", "samples", "README.md", "requirements.txt", "pyproject.toml"}
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
     assert "core/results/ply.py" in names and "airplanes_blender/job_runner.py" in names
+    # Set Up Worker installs from this list: it ships, the development one does not.
+    assert "requirements-worker.txt" in names
 
 
 def test_blender_validates_the_zip(extension_zip):
