@@ -30,6 +30,7 @@ from . import (
     arkitscenes,
     colmap,
     frame_layout,
+    metashape,
     nerfstudio,
     polycam,
     record3d,
@@ -61,6 +62,7 @@ READERS: list[Reader] = [
     Reader("replica", replica.looks_like, replica.read, replica.LOOKS_FOR),
     Reader("polycam", polycam.looks_like, polycam.read, polycam.LOOKS_FOR),
     Reader("arkitscenes", arkitscenes.looks_like, arkitscenes.read, arkitscenes.LOOKS_FOR),
+    Reader("metashape", metashape.looks_like, metashape.read, metashape.LOOKS_FOR),
 ]
 
 
