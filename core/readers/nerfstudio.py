@@ -15,6 +15,9 @@
 - Depth: ``depth_file_path`` on every frame or none. 16-bit PNG is read as it is, in units of
   ``depth_unit_scale_factor`` (or instant-ngp's ``integer_depth_scale``) metres, 0.001 by default;
   float depth (``.npy``, ``.exr``, float TIFF) is in metres unless such a factor is given.
+- ``dataparser_transforms.json`` beside ``transforms.json`` (``ns-train``'s, copied there): the
+  similarity into nerfstudio's training frame goes to ``metadata["nerfstudio"]["to_nerfstudio"]``
+  (:mod:`core.readers.nerfstudio_frame`).
 - instant-ngp's ``aabb_scale``, ``scale`` and ``offset`` (and nerfstudio's ``applied_transform``,
   ``applied_scale``) are recorded in ``metadata`` and not applied: they say how those tools
   normalise the scene, not how large it is. The poses are in the file's units, which are metres
@@ -44,6 +47,7 @@ from .common import (
     read_json,
     resolve_file,
 )
+from .nerfstudio_frame import DATAPARSER_JSON, to_nerfstudio_matrix
 from .undistort import Distortion, Undistorter
 
 LOOKS_FOR = "transforms.json (nerfstudio / instant-ngp), or that JSON file itself"
@@ -51,6 +55,7 @@ _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 _PERSPECTIVE = ("OPENCV", "PINHOLE", "SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "PERSPECTIVE")
 _NGP_KEYS = ("aabb_scale", "scale", "offset")
 _NS_KEYS = ("applied_transform", "applied_scale")
+_PATH_KEYS = ("file_path", "depth_file_path")
 
 
 def _json_path(path: Path) -> Path | None:
@@ -188,6 +193,8 @@ def read(path: Path) -> Capture:
     for i, f in enumerate(raw):
         if not isinstance(f, dict) or "file_path" not in f or "transform_matrix" not in f:
             raise CaptureError(f"{json_path}: frame {i} needs 'file_path' and 'transform_matrix'")
+    # Windows separators, as some tools write them (images\\0001.jpg), read as "/".
+    raw = [{**f, **{k: str(f[k]).replace("\\", "/") for k in _PATH_KEYS if k in f}} for f in raw]
     raw = sorted(raw, key=lambda f: natural_key(str(f["file_path"])))
     cache = capture_cache(base)
     depth_paths, depth_scale, depth_invalid = _depth_paths(json_path, raw, base, cache, meta)
@@ -223,6 +230,13 @@ def read(path: Path) -> Capture:
             "instant-ngp's aabb_scale/scale/offset are recorded, not applied: they normalise the "
             "scene for training and say nothing about its metric size")
     ns = {k: meta[k] for k in _NS_KEYS if k in meta}
+    dataparser = base / DATAPARSER_JSON
+    if dataparser.is_file():  # ns-train's output, copied beside the capture
+        ns["to_nerfstudio"] = to_nerfstudio_matrix(dataparser,
+                                                   meta.get("applied_transform")).tolist()
+        metadata["warnings"].append(
+            f"{DATAPARSER_JSON}: planes are written in the capture's frame; python -m "
+            "core.readers.nerfstudio_frame moves them into nerfstudio's")
     if ns:
         metadata["nerfstudio"] = ns
     return Capture(root=base, format="nerfstudio", frames=frames, depth_scale=depth_scale,
