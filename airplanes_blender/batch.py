@@ -6,6 +6,9 @@ extension is enabled::
 
     from bl_ext.user_default.airplanes.airplanes_blender import batch
     batch.run("/data/room", "/out/room.blend", png="/out/room.png")
+
+A result folder the worker already wrote (``python -m core batch``) is imported instead of
+reconstructed: :func:`run_result`.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from .render import render_png
 class BatchResult:
     collection: str
     planes: int
-    blend: Path
+    blend: Path | None
     png: Path | None
 
 
@@ -42,10 +45,12 @@ def save_blend_atomic(path: str | os.PathLike) -> Path:
     return path
 
 
-def run(capture: str | os.PathLike, blend: str | os.PathLike, png: str | os.PathLike | None = None,
-        output_dir: str | os.PathLike | None = None, samples: int = 16,
-        resolution: tuple[int, int] = (960, 720), clean: bool = False) -> BatchResult:
-    """Reconstruct ``capture``, import its planes, optionally render ``png``, save ``blend``.
+def run(capture: str | os.PathLike, blend: str | os.PathLike | None,
+        png: str | os.PathLike | None = None, output_dir: str | os.PathLike | None = None,
+        samples: int = 16, resolution: tuple[int, int] = (960, 720),
+        clean: bool = False) -> BatchResult:
+    """Reconstruct ``capture``, import its planes, optionally render ``png``, save ``blend``
+    (``None``: leave the planes in the open file, unsaved).
 
     ``clean`` replaces every plane's triangles by its simplified polygons and closes the gaps
     between neighbouring planes (the Simplify Planes and Close Gaps tools) before the render.
@@ -58,10 +63,33 @@ def run(capture: str | os.PathLike, blend: str | os.PathLike, png: str | os.Path
                                            output_dir=str(output_dir or ""))
     if result != {"FINISHED"}:
         raise RuntimeError(f"reconstruction did not finish: {scene.airplanes.message}")
+    return _finish(_new_collection(before), blend, png, samples, resolution, clean)
+
+
+def run_result(result_dir: str | os.PathLike, blend: str | os.PathLike | None,
+               png: str | os.PathLike | None = None, samples: int = 16,
+               resolution: tuple[int, int] = (960, 720), clean: bool = False) -> BatchResult:
+    """As :func:`run`, for a result folder the worker already wrote: imported, not redone."""
+    before = set(bpy.data.collections)
+    try:
+        result = bpy.ops.airplanes.import_result(directory=str(result_dir))
+    except RuntimeError as exc:  # the operator's error report
+        raise RuntimeError(f"{result_dir}: {exc}") from None
+    if result != {"FINISHED"}:
+        raise RuntimeError(f"{result_dir}: the result could not be imported")
+    return _finish(_new_collection(before), blend, png, samples, resolution, clean)
+
+
+def _new_collection(before: set):
     new = [c for c in bpy.data.collections if c not in before and "airplanes_result" in c]
     if not new:
         raise RuntimeError("the reconstruction imported no planes")
-    collection = new[0]
+    return new[0]
+
+
+def _finish(collection, blend, png, samples: int, resolution: tuple[int, int],
+            clean: bool) -> BatchResult:
+    scene = bpy.context.scene
     objects = [o for o in collection.objects if o.type == "MESH"]
     if clean:
         plane_cleanup.simplify_planes(objects)
@@ -69,5 +97,5 @@ def run(capture: str | os.PathLike, blend: str | os.PathLike, png: str | os.Path
     png_path = None
     if png is not None:
         png_path = render_png(scene, objects, png, samples=samples, resolution=resolution)
-    blend_path = save_blend_atomic(blend)
+    blend_path = save_blend_atomic(blend) if blend is not None else None
     return BatchResult(collection.name, len(objects), blend_path, png_path)

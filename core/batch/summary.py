@@ -12,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 from .job import Outcome
+from .plan import BatchError
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -56,3 +57,14 @@ def _num(value, fmt: str = "d") -> str:
 
 def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
+
+
+def finished_results(batch_dir: Path) -> list[Path]:
+    """The result folders of the captures a batch folder's batch.json lists as done or skipped,
+    in its order."""
+    path = Path(batch_dir) / "batch.json"
+    try:
+        rows = json.loads(path.read_text(encoding="utf-8"))["captures"]
+        return [Path(r["out"]) for r in rows if r.get("status") in ("done", "skipped")]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise BatchError(f"{path}: not a batch summary ({exc})") from None
