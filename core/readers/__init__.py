@@ -33,6 +33,7 @@ from . import (
     metashape,
     nerfstudio,
     polycam,
+    realitycapture,
     record3d,
     record3d_zip,
     replica,
@@ -63,6 +64,8 @@ READERS: list[Reader] = [
     Reader("polycam", polycam.looks_like, polycam.read, polycam.LOOKS_FOR),
     Reader("arkitscenes", arkitscenes.looks_like, arkitscenes.read, arkitscenes.LOOKS_FOR),
     Reader("metashape", metashape.looks_like, metashape.read, metashape.LOOKS_FOR),
+    Reader("realitycapture", realitycapture.looks_like, realitycapture.read,
+           realitycapture.LOOKS_FOR),
 ]
 
 
