@@ -3,8 +3,12 @@
 camera with a key per frame), each seeing what its image shows.
 
 The capture is read by the worker's interpreter (``python -m core.readers.dump``): Blender's
-Python has no OpenCV. Poses stay in the capture's own coordinates under the frame empty, as the
-planes of an imported result do, so cameras and planes of one capture line up.
+Python has no OpenCV. It runs as a job (``job_runner.WorkerJob``, :func:`start_reading`) that the
+modal import follows without blocking Blender. Poses stay in the capture's own coordinates under
+the frame empty, as the planes of an imported result do, so cameras and planes of one capture line
+up; the reconstruction's Scale and Up apply to both alike: camera positions are multiplied by
+Scale (the worker scales the capture the same way) and a forced Up sets the frame's alignment
+(:func:`match_reconstruction` brings cameras imported earlier to a run's Scale and Up).
 
 From K (OpenCV pixel centres: the top-left pixel's centre is (0, 0)) and the image size (w, h),
 with ``sensor_fit = HORIZONTAL`` and a 36 mm sensor:
@@ -22,7 +26,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,10 +33,13 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from ..core.planes.kinds import z_up_alignment
+from .job_runner import WorkerJob, WorkerStartError
 from .worker import extension_root, worker_env
 
 __all__ = ["CaptureImportError", "ImportedCameras", "build_cameras", "camera_settings",
-           "import_capture", "read_capture_json"]
+           "capture_data", "import_capture", "match_reconstruction", "read_capture_json",
+           "start_reading"]
 
 SENSOR_WIDTH = 36.0  # mm
 OPENCV_TO_BLENDER = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -52,26 +58,55 @@ class ImportedCameras:
     warnings: list[str]
 
 
-def read_capture_json(capture: str | os.PathLike, python: str) -> dict:
-    """Run the worker's interpreter on ``core.readers.dump`` and return what it prints."""
-    argv = [python, "-m", "core.readers.dump", str(capture)]
+def start_reading(capture: str | os.PathLike, python: str) -> WorkerJob:
+    """Start ``python -m core.readers.dump CAPTURE`` (the worker's interpreter) as a job."""
+    path = Path(capture).expanduser()
+    if not path.exists():
+        raise CaptureImportError(f"capture not found: {path}")
+    job = WorkerJob([python, "-m", "core.readers.dump", str(path)], cwd=extension_root(),
+                    env=worker_env())
     try:
-        run = subprocess.run(argv, cwd=str(extension_root()), env=worker_env(),
-                             stdin=subprocess.DEVNULL, capture_output=True, text=True,
-                             encoding="utf-8", timeout=DUMP_TIMEOUT_S)
-    except (OSError, subprocess.TimeoutExpired) as exc:
+        return job.start()
+    except WorkerStartError as exc:
         raise CaptureImportError(f"could not run the capture reader with {python}: {exc}") from exc
-    if run.returncode != 0:
-        lines = [ln for ln in (run.stderr or "").strip().splitlines() if ln.strip()]
+
+
+def capture_data(job: WorkerJob, capture: str | os.PathLike) -> dict:
+    """The dump's JSON from the ended ``job``; CaptureImportError with the reader's message."""
+    result = job.result
+    assert result is not None, "capture_data() before the reader ended"
+    if result.status == "cancelled":
+        raise CaptureImportError("capture import cancelled")
+    if result.returncode != 0:
+        lines = [ln for ln in job.stderr_tail().strip().splitlines() if ln.strip()]
         raise CaptureImportError(lines[-1] if lines else
-                                 f"the capture reader failed (exit status {run.returncode})")
+                                 f"the capture reader failed (exit status {result.returncode})")
     try:
-        data = json.loads(run.stdout)
+        data = json.loads(job.last_output)
     except ValueError as exc:
         raise CaptureImportError(f"the capture reader printed no valid JSON: {exc}") from exc
     if not data.get("frames"):
         raise CaptureImportError(f"{capture}: the capture has no frames")
     return data
+
+
+def read_capture_json(capture: str | os.PathLike, python: str) -> dict:
+    """Run the worker's interpreter on ``core.readers.dump`` and return what it prints
+    (blocking: background mode and scripts)."""
+    job = start_reading(capture, python)
+    result = job.run_to_end(timeout=DUMP_TIMEOUT_S)
+    if result.status == "error" and result.returncode is not None and result.returncode < 0:
+        raise CaptureImportError(f"{capture}: {result.message}")
+    return capture_data(job, capture)
+
+
+def forced_alignment(up: str) -> np.ndarray | None:
+    """The 4x4 Z-up alignment of a forced Up ("+z", "-y"...), None for "auto"."""
+    if not up or up == "auto":
+        return None
+    axis = np.zeros(3)
+    axis["xyz".index(up[-1])] = -1.0 if up.startswith("-") else 1.0
+    return z_up_alignment(axis)
 
 
 def camera_settings(K, size) -> dict:
@@ -90,8 +125,9 @@ def camera_settings(K, size) -> dict:
     }
 
 
-def _blender_pose(cam_to_world) -> Matrix:
+def _blender_pose(cam_to_world, scale: float = 1.0) -> Matrix:
     pose = np.asarray(cam_to_world, dtype=np.float64) @ OPENCV_TO_BLENDER
+    pose[:3, 3] *= scale  # as Capture.scaled does for the worker: positions scale, not rotations
     return Matrix([list(row) for row in pose])
 
 
@@ -116,8 +152,12 @@ def _set_intrinsics(cam_data: bpy.types.Camera, settings: dict) -> None:
 
 
 def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
-                  background_images: bool = False) -> ImportedCameras:
-    """Create the collection, the frame empty and the cameras for ``data`` (the dump's JSON)."""
+                  background_images: bool = False, scale: float = 1.0, up: str = "auto"
+                  ) -> ImportedCameras:
+    """Create the collection, the frame empty and the cameras for ``data`` (the dump's JSON),
+    with positions times ``scale`` and the frame's alignment from ``up`` unless "auto"."""
+    if not (np.isfinite(scale) and scale > 0):
+        raise CaptureImportError(f"Scale must be a positive number, got {scale}")
     frames = data["frames"]
     name = data.get("name") or "Capture"
     first = camera_settings(frames[0]["K"], frames[0]["color_size"])
@@ -145,12 +185,19 @@ def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
         collection["capture_format"] = str(data.get("format", ""))
         collection["frame_names"] = [f["name"] for f in frames]
         collection["up"] = [float(x) for x in data.get("up", (0.0, 0.0, 1.0))]
+        collection["airplanes_scale"] = float(scale)
+        collection["airplanes_up"] = str(up)
+        collection["estimated_alignment"] = [float(v) for row in
+                                             data.get("z_up_alignment") or np.eye(4).tolist()
+                                             for v in row]
         scene.collection.children.link(collection)
 
         frame = bpy.data.objects.new(f"{name} frame", None)
         created.append((bpy.data.objects, frame))
         frame.empty_display_type = "ARROWS"
-        alignment = data.get("z_up_alignment") or np.eye(4).tolist()
+        alignment = forced_alignment(up)
+        if alignment is None:
+            alignment = data.get("z_up_alignment") or np.eye(4).tolist()
         frame.matrix_basis = Matrix([list(row) for row in alignment])
         frame["capture_format"] = collection["capture_format"]
         collection.objects.link(frame)
@@ -171,7 +218,7 @@ def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
                 _set_intrinsics(cam_data, camera_settings(f["K"], f["color_size"]))
                 for prop in ("lens", "shift_x", "shift_y"):
                     cam_data.keyframe_insert(prop, frame=key)
-                cam.matrix_basis = _blender_pose(f["cam_to_world"])
+                cam.matrix_basis = _blender_pose(f["cam_to_world"], scale)
                 cam.keyframe_insert("location", frame=key)
                 cam.keyframe_insert("rotation_quaternion", frame=key)
             if background_images:
@@ -190,7 +237,7 @@ def build_cameras(data: dict, scene: bpy.types.Scene, animated: bool = False,
                 created.append((bpy.data.objects, cam))
                 collection.objects.link(cam)
                 cam.parent = frame
-                cam.matrix_basis = _blender_pose(f["cam_to_world"])
+                cam.matrix_basis = _blender_pose(f["cam_to_world"], scale)
                 cam["frame_name"] = f["name"]
                 cam["K"] = [v for row in f["K"] for v in row]
                 cam["image_size"] = list(f["color_size"])
@@ -251,16 +298,72 @@ def _fcurves(action) -> list:
 
 
 def import_capture(capture: str | os.PathLike, python: str, scene: bpy.types.Scene | None = None,
-                   animated: bool = False, background_images: bool = False) -> ImportedCameras:
+                   animated: bool = False, background_images: bool = False, scale: float = 1.0,
+                   up: str = "auto") -> ImportedCameras:
     """Read ``capture`` with the worker's interpreter and build its cameras in ``scene``.
 
     Raises :class:`CaptureImportError` for a missing or malformed capture; the scene is then
     unchanged."""
-    path = Path(capture).expanduser()
-    if not path.exists():
-        raise CaptureImportError(f"capture not found: {path}")
-    data = read_capture_json(path, python)
+    data = read_capture_json(capture, python)
+    return build_from_data(data, capture, scene, animated, background_images, scale, up)
+
+
+def build_from_data(data: dict, capture: str | os.PathLike, scene: bpy.types.Scene | None = None,
+                    animated: bool = False, background_images: bool = False,
+                    scale: float = 1.0, up: str = "auto") -> ImportedCameras:
+    """:func:`build_cameras` with its failures as :class:`CaptureImportError`."""
     try:
-        return build_cameras(data, scene or bpy.context.scene, animated, background_images)
+        return build_cameras(data, scene or bpy.context.scene, animated, background_images,
+                             scale, up)
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        raise CaptureImportError(f"{path}: could not build the cameras: {exc}") from exc
+        raise CaptureImportError(f"{capture}: could not build the cameras: {exc}") from exc
+
+
+def match_reconstruction(capture: str | os.PathLike, scale: float, up: str) -> int:
+    """Bring the imported cameras of ``capture`` (its folder or JSON file) to a reconstruction's
+    ``scale`` and ``up``, so that its planes, which join their frame, line up with them.
+    Returns how many camera collections were changed."""
+    target = os.path.realpath(capture)
+    targets = {target, os.path.dirname(target)} if os.path.isfile(target) else {target}
+    changed = 0
+    for collection in bpy.data.collections:
+        root = collection.get("airplanes_capture")
+        if not root or os.path.realpath(str(root)) not in targets:
+            continue
+        old_scale = float(collection.get("airplanes_scale", 1.0))
+        old_up = str(collection.get("airplanes_up", "auto"))
+        if old_scale == scale and old_up == up:
+            continue
+        _rescale_cameras(collection, scale / old_scale)
+        _realign_frame(collection, up)
+        collection["airplanes_scale"], collection["airplanes_up"] = float(scale), str(up)
+        changed += 1
+    return changed
+
+
+def _rescale_cameras(collection: bpy.types.Collection, ratio: float) -> None:
+    if ratio == 1.0:
+        return
+    for cam in collection.objects:
+        if cam.type != "CAMERA":
+            continue
+        cam.location = cam.location * ratio
+        action = cam.animation_data.action if cam.animation_data else None
+        for fcurve in _fcurves(action):
+            if fcurve.data_path == "location":
+                for point in fcurve.keyframe_points:
+                    for attr in ("co", "handle_left", "handle_right"):
+                        co = getattr(point, attr)
+                        co[1] *= ratio
+                fcurve.update()
+
+
+def _realign_frame(collection: bpy.types.Collection, up: str) -> None:
+    alignment = forced_alignment(up)
+    if alignment is None:
+        values = collection.get("estimated_alignment")
+        alignment = (np.asarray(list(values), float).reshape(4, 4) if values is not None
+                     else np.eye(4))
+    for obj in collection.objects:
+        if obj.type == "EMPTY" and obj.name.endswith(" frame"):
+            obj.matrix_basis = Matrix([list(row) for row in alignment])

@@ -21,6 +21,7 @@ from .worker import extension_root, reconstruct_command, worker_env
 
 _active: WorkerJob | None = None  # the running job, shared by the panel and the cancel operator
 _live: LivePlanes | None = None  # the running online job's live planes (live_update.py)
+_other: list[WorkerJob] = []  # other running worker jobs (Import Posed Capture's reading)
 
 
 class ReconstructionError(RuntimeError):
@@ -32,13 +33,30 @@ def active_job() -> WorkerJob | None:
     return _active if _active is not None and _active.running else None
 
 
+def register_job(job: WorkerJob) -> None:
+    """Follow another worker job (a capture being read) so that Cancel and quitting stop it."""
+    _other.append(job)
+
+
+def forget_job(job: WorkerJob | None) -> None:
+    if job in _other:
+        _other.remove(job)
+
+
+def other_jobs() -> list[WorkerJob]:
+    """The running jobs registered with :func:`register_job`."""
+    return [job for job in _other if job.running]
+
+
 def default_output_dir(capture: Path) -> Path:
-    """``<extension user folder>/results/<capture name>``; a temp folder when not an extension."""
+    """``<extension user folder>/results/<capture name>``; a temp folder when not an extension.
+    A JSON capture file is named after its folder."""
     try:
         base = Path(bpy.utils.extension_path_user(ADDON_ID, path="results", create=True))
     except ValueError:  # loaded as a legacy add-on: there is no extension user folder
         base = Path(tempfile.gettempdir()) / "airplanes-results"
-    return base / (capture.name or "capture")
+    name = capture.parent.name if capture.is_file() else capture.name
+    return base / (name or "capture")
 
 
 def resolve_paths(settings: AirPlanesSettings, capture: str = "", output: str = ""
@@ -48,7 +66,9 @@ def resolve_paths(settings: AirPlanesSettings, capture: str = "", output: str = 
     if not capture_str:
         raise ReconstructionError("no capture set: choose the capture folder in the panel")
     capture_path = Path(capture_str).expanduser().resolve()
-    if not capture_path.is_dir():
+    if capture_path.is_file() and capture_path.suffix.lower() != ".json":
+        raise ReconstructionError(f"not a capture folder or JSON capture file: {capture_path}")
+    if not capture_path.exists():
         raise ReconstructionError(f"capture folder not found: {capture_path}")
     output_str = bpy.path.abspath(output or settings.output_dir).strip()
     if not output_str:
@@ -91,12 +111,11 @@ def follow(settings: AirPlanesSettings, job: WorkerJob, messages: list[WorkerMes
 
 
 def cancel_active() -> bool:
-    """Cancel the running job (kills its process group); False when none was running."""
-    job = active_job()
-    if job is None:
-        return False
-    job.cancel()
-    return True
+    """Cancel the running jobs (kills their process groups); False when none was running."""
+    jobs = [job for job in [active_job(), *other_jobs()] if job is not None]
+    for job in jobs:
+        job.cancel()
+    return bool(jobs)
 
 
 # Blender cancels modal operators when it quits; a script that exits while a job runs must not

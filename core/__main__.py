@@ -9,6 +9,7 @@ from .cli import dispatch
 COMMANDS = {
     "reconstruct": ("core.cli.reconstruct", "reconstruct planes from a capture"),
     "polygons": ("core.cli.polygons", "clean plane polygons of a result folder, as JSON"),
+    "texture": ("core.cli.texture", "bake photo textures for the planes of a result folder"),
     "batch": ("core.cli.batch", "reconstruct many captures, on this machine or a Ray cluster"),
 }
 

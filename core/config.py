@@ -84,7 +84,7 @@ DEVICE_CHOICES = _choices(
 # its default there, and is a worker flag only.
 PANEL_FIELDS = ("method", "cues", "weights", "up", "scale", "depth", "planar_threshold",
                 "voxel_size", "max_depth", "max_keyframes", "keyframe_translation",
-                "keyframe_rotation", "online", "online_every")
+                "keyframe_rotation", "online", "online_every", "texture", "texel")
 
 METHODS = tuple(c[0] for c in METHOD_CHOICES)
 CUES = tuple(c[0] for c in CUE_CHOICES)
@@ -187,6 +187,11 @@ class ReconstructionConfig:
     meanshift_merge_distance: float = option(
         0.5, "online: merge mean-shift planes whose median embeddings are this close",
         group="online", min=0.0, max=10.0)
+    # Photo textures (docs/METHOD.md, Photo textures).
+    texture: bool = option(False, "bake each plane's colour from the keyframes into a PNG with "
+                                  "per-plane UVs", label="Photo Texture", group="texture")
+    texel: float = option(0.01, "texture resolution: metres per texel", label="Texel Size",
+                          group="texture", unit="m", min=0.001, max=0.5, soft_max=0.05)
 
     def __post_init__(self) -> None:
         problems = [p for f in config_fields() if (p := check_value(f, getattr(self, f.name)))]

@@ -77,6 +77,11 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         if len(planar.normals) == 0:
             raise EmptyResultError("no planes were found in the reconstructed mesh")
 
+        if config.texture:  # photo textures (core/texture), staged with the result
+            from .texture.result import bake_into
+
+            bake_into(writer, keyframes, frames, planar, config, progress)
+
         progress.stage("write", "writing results")
         progress.end()
         summary = write_result(writer, capture, keep, config, mesh, planar, embeddings, device,

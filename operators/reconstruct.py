@@ -2,9 +2,10 @@
 
 With a UI the reconstruction is modal: a window-manager timer polls the worker, progress goes to
 the status bar and the panel, Esc cancels. In background mode (``blender -b``, the bpy module) or
-when called from a script (``execute``) it runs blocking. On success it calls
-``airplanes.import_result``, the undoable step; on failure or cancel it reports the worker's
-message and the scene keeps what it had.
+when called from a script (``execute``) it runs blocking. On success it brings the capture's
+imported cameras to the run's Scale and Up and calls ``airplanes.import_result``; the whole is
+one undo step (this operator's). On failure or cancel it reports the worker's message and the
+scene keeps what it had.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import bpy
 
-from ..airplanes_blender import reconstruction
+from ..airplanes_blender import cameras, reconstruction
 from ..airplanes_blender.job_runner import JobResult, WorkerJob
 from ..airplanes_blender.properties import settings as scene_settings
 
@@ -25,7 +26,9 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
 
     bl_idname = "airplanes.reconstruct"
     bl_label = "Reconstruct"
-    bl_options = {"REGISTER"}  # the import it ends with is the undo step
+    # One undo step: the planes' import and the cameras' match. No REGISTER: its redo panel
+    # would run the whole reconstruction again on every change.
+    bl_options = {"UNDO"}
 
     capture: bpy.props.StringProperty(
         name="Capture", subtype="DIR_PATH", options={"SKIP_SAVE"},
@@ -35,6 +38,7 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
         description="Result folder (default: the scene's AirPlanes output)")
 
     _job: WorkerJob | None = None
+    _capture: Path | None = None
     _out: Path | None = None
     _timer = None
     _scene_name = ""
@@ -49,9 +53,9 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
     def _start(self, context: bpy.types.Context) -> bool:
         settings = scene_settings(context)
         try:
-            capture, self._out = reconstruction.resolve_paths(settings, self.capture,
-                                                              self.output_dir)
-            self._job = reconstruction.start(context, settings, capture, self._out)
+            self._capture, self._out = reconstruction.resolve_paths(settings, self.capture,
+                                                                    self.output_dir)
+            self._job = reconstruction.start(context, settings, self._capture, self._out)
         except reconstruction.ReconstructionError as exc:
             self.report({"ERROR"}, str(exc))
             return False
@@ -132,7 +136,10 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
         if not result.ok:
             if result.stderr_tail:
                 print(f"AirPlanes worker stderr:\n{result.stderr_tail}")
-            self.report({"ERROR"}, f"AirPlanes: {result.message}")
+            hint = (" (the worker's Python lacks a package: press Set Up Worker or Check Worker "
+                    "in the AirPlanes preferences)" if "No module named" in result.message
+                    else "")
+            self.report({"ERROR"}, f"AirPlanes: {result.message}{hint}")
             return {"CANCELLED"}
         before = set(bpy.data.objects)
         try:
@@ -141,6 +148,8 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
             settings.status, settings.message = "FAILED", str(exc).strip()
             self.report({"ERROR"}, f"AirPlanes: import failed: {str(exc).strip()}")
             return {"CANCELLED"}
+        config = settings.config()  # the planes joined the cameras' frame: bring those along
+        cameras.match_reconstruction(self._capture, config.scale, config.up)
         planes = sum(o.get("airplanes_planes", 1) for o in set(bpy.data.objects) - before
                      if o.type == "MESH")  # a one-mesh import holds them all
         settings.summary = reconstruction.summary_text(result, planes)
@@ -149,7 +158,7 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
 
 
 class AIRPLANES_OT_cancel(bpy.types.Operator):
-    """Stop the running reconstruction and its worker processes"""
+    """Stop the running reconstruction (or capture import) and its worker processes"""
 
     bl_idname = "airplanes.cancel"
     bl_label = "Cancel Reconstruction"
@@ -157,8 +166,8 @@ class AIRPLANES_OT_cancel(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        if reconstruction.active_job() is None:
-            cls.poll_message_set("No reconstruction is running")
+        if reconstruction.active_job() is None and not reconstruction.other_jobs():
+            cls.poll_message_set("No reconstruction or capture import is running")
             return False
         return True
 

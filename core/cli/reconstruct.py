@@ -29,7 +29,7 @@ from ..progress import Progress
 GROUPS = {  # argparse group titles, in the order the help lists them
     "method": "method", "capture": "capture", "keyframes": "keyframes", "depth": "depth",
     "fusion": "TSDF fusion", "embeddings": "per-scene embedding MLP",
-    "grouping": "plane grouping (RANSAC)", "online": "online mode",
+    "grouping": "plane grouping (RANSAC)", "online": "online mode", "texture": "photo textures",
 }
 
 

@@ -164,3 +164,14 @@ def test_preferences_say_what_is_missing(ext, prefs, bare_python):
     prefs.python_path = "/no/such/python3"
     lines = mod.status_lines(*mod.worker_python())
     assert any("Worker Python not found: /no/such/python3" in line for line in lines)
+
+
+def test_reconstruct_without_the_packages_says_what_to_press(prefs, bare_python,
+                                                             box_room_capture, tmp_path, counts):
+    prefs.python_path = str(bare_python)
+    settings = bpy.context.scene.airplanes
+    settings.capture_path, settings.output_dir = str(box_room_capture), str(tmp_path / "out")
+    before = counts()
+    with pytest.raises(RuntimeError, match="No module named .*press Set Up Worker"):
+        bpy.ops.airplanes.reconstruct()
+    assert counts() == before and settings.status == "FAILED"

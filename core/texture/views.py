@@ -1,0 +1,83 @@
+"""The keyframes a texture is baked from: colour (uint8), depth for visibility, cameras, and a
+per-view sharpness score."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..capture import Capture, scale_intrinsics
+from ..errors import MemoryBudgetError
+from ..imageio import fit_width, load_color
+
+
+@dataclass
+class TextureViews:
+    """Colour images (N of (h, w, 3) uint8 RGB) with their intrinsics, depth images (N, H, W)
+    metres (0 invalid) with theirs, camera-to-world poses and a relative sharpness per view."""
+
+    colors: list[np.ndarray]
+    color_Ks: np.ndarray  # (N, 3, 3)
+    depths: np.ndarray  # (N, H, W) float32
+    depth_Ks: np.ndarray  # (N, 3, 3)
+    poses: np.ndarray  # (N, 4, 4)
+    names: list[str]
+    sharpness: np.ndarray  # (N,) relative to the median view, clipped to 0.25..2
+
+    @property
+    def far(self) -> np.ndarray:
+        """(N,) the farthest valid depth of each view (nothing beyond can be seen)."""
+        return self.depths.reshape(len(self.depths), -1).max(axis=1)
+
+    def __len__(self) -> int:
+        return len(self.colors)
+
+    def subset(self, keep) -> "TextureViews":
+        keep = [int(i) for i in keep]
+        return TextureViews([self.colors[i] for i in keep], self.color_Ks[keep],
+                            self.depths[keep], self.depth_Ks[keep], self.poses[keep],
+                            [self.names[i] for i in keep], relative_sharpness(
+                                [self.colors[i] for i in keep]))
+
+
+def load_views(keyframes: Capture, frames, max_width: int, budget_bytes: int) -> TextureViews:
+    """The views of ``keyframes`` with the depth ``frames`` (core/depth/keyframes.py
+    DepthFrames). Sensor depth is in the depth camera's pixels, so colour is warped into them
+    (as the cues see it); multi-view stereo depth is in the colour camera's, so colour keeps its
+    working resolution (``max_width``) and intrinsics of its own."""
+    n = len(keyframes.frames)
+    dsize = (frames.depths.shape[2], frames.depths.shape[1])
+    csize = fit_width(keyframes.frames[0].color_size, max_width) if frames.color_camera \
+        else dsize
+    need = n * csize[0] * csize[1] * 3 + frames.depths.nbytes
+    if need > budget_bytes / 2:
+        raise MemoryBudgetError(
+            f"texture baking: {n} keyframes of {csize[0]}x{csize[1]} colour need "
+            f"{need / 2**30:.2f} GiB, over half the memory budget; lower --max-keyframes or "
+            "--max-width")
+    colors, color_Ks = [], []
+    for frame, K in zip(keyframes.frames, frames.Ks):
+        if frames.color_camera:
+            rgb = load_color(frame, csize)
+            colors.append(np.round(rgb * 255).astype(np.uint8))
+            color_Ks.append(scale_intrinsics(K, dsize, csize))
+        else:
+            from ..depth.sensor import load_color_for_depth
+
+            colors.append(load_color_for_depth(frame, dsize))
+            color_Ks.append(np.asarray(K, np.float64))
+    return TextureViews(colors, np.stack(color_Ks), frames.depths,
+                        np.asarray(frames.Ks, np.float64), np.asarray(frames.poses, np.float64),
+                        list(frames.names), relative_sharpness(colors))
+
+
+def relative_sharpness(colors: list[np.ndarray]) -> np.ndarray:
+    """Variance of the Laplacian of each grey image (motion blur lowers it), over the median."""
+    if not colors:
+        return np.zeros(0)
+    scores = np.array([cv2.Laplacian(cv2.cvtColor(c, cv2.COLOR_RGB2GRAY), cv2.CV_32F).var()
+                       for c in colors], np.float64)
+    med = float(np.median(scores)) or 1.0
+    return np.clip(scores / med, 0.25, 2.0)
