@@ -119,9 +119,10 @@ def estimate_memory(capture: Path, config: ReconstructionConfig) -> int:
 
 
 def _volume_bytes(dims: list[int], n_features: int) -> int:
-    from ..fusion.tsdf import estimate_volume_bytes
-
-    return estimate_volume_bytes(dims, n_features)
+    """core.fusion.tsdf.estimate_volume_bytes, without importing torch into the batch's own
+    process (seconds on a loaded machine, and memory the workers could use);
+    tests/core/test_batch.py checks that the two agree."""
+    return int(np.prod(dims)) * (28 + 4 * int(n_features)) + 64 * 2**20
 
 
 def is_complete(out: Path, capture: Path, config: ReconstructionConfig) -> bool:

@@ -143,6 +143,22 @@ def test_memory_budget_decides_how_many_run(tmp_path):
     assert fits(job(9), [], workers=4, budget=6 * 2**30)  # too big for the budget: runs alone
 
 
+def test_memory_estimate(captures):
+    from core.batch.plan import WORKER_BASE_BYTES, _volume_bytes, estimate_memory
+    from core.fusion.tsdf import estimate_volume_bytes
+
+    for dims, c in (((10, 20, 30), 0), ((200, 150, 120), 1), ((7, 1, 3), 4)):
+        assert _volume_bytes(list(dims), c) == estimate_volume_bytes(dims, c)
+    config = ReconstructionConfig(method="geometry")
+    small = estimate_memory(captures["a"], config)
+    assert small > WORKER_BASE_BYTES
+    # Finer voxels and a longer reach need more; an unreadable capture gets the base alone.
+    for finer in (dict(voxel_size=0.02), dict(max_depth=6.0)):
+        assert estimate_memory(captures["a"], ReconstructionConfig(method="geometry",
+                                                                   **finer)) > small
+    assert estimate_memory(captures["a"] / "nowhere", config) == WORKER_BASE_BYTES
+
+
 def test_ray_tasks_on_a_local_ray(repo_root, captures, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "out"
