@@ -86,6 +86,9 @@ class MLPParams:
     # "all": the paper's mean over push pairs; "violating": see push_pull_loss
     push_mean: str = "all"
     pixels_per_frame: int = 400
+    # Partners per pixel within its frame: the frame's first A pixels (0: all pairs, the
+    # paper's); see anchor_push_pull_loss and docs/METHOD.md, Embeddings.
+    pairs_per_pixel: int = 32
     max_depth: float = 3.0
     # Online schedule (paper).
     iterations_per_keyframe: int = 10
@@ -224,6 +227,40 @@ def push_pull_loss_reference(e: torch.Tensor, pull: torch.Tensor, push: torch.Te
     return a + b
 
 
+def anchor_pair_masks(x: torch.Tensor, n: torch.Tensor, anchors: int, t_e: float = 0.9,
+                      t_n: float = 0.8) -> tuple[torch.Tensor, torch.Tensor]:
+    """(F, P, A) float32 0/1 pull and push masks of the pairs ``(i, j)``, ``j < A``: every pixel
+    of a frame against its first ``A`` pixels (the same test as :func:`pair_masks`; the pixels
+    are drawn at random, so the first ``A`` are a random subset). ``i == j`` is neither."""
+    xa, na = x[:, :anchors], n[:, :anchors]
+    pull = (torch.cdist(x, xa) < t_e).logical_and_(
+        torch.bmm(n, na.transpose(1, 2)) > t_n).to(torch.float32)
+    push = torch.sub(1.0, pull)
+    for m in (pull, push):
+        m.diagonal(dim1=1, dim2=2).zero_()
+    return pull, push
+
+
+def anchor_push_pull_loss(e: torch.Tensor, pull: torch.Tensor, push: torch.Tensor,
+                          t_p: float = 1.0, push_mean: str = "all") -> torch.Tensor:
+    """:func:`push_pull_loss` over the pairs of :func:`anchor_pair_masks`: ``e`` (F, P, C),
+    ``pull``/``push`` (F, P, A).
+
+    A pair ``(i, j)`` with ``j < A`` is a uniform draw among a frame's pairs, so the means over
+    these pairs estimate the means over all pairs, at ``A / P`` of the cost; distances are one
+    ``bmm`` (no gathers), autograd over (F, P, A) tensors."""
+    if push_mean not in ("all", "violating"):
+        raise ValueError(f"push_mean must be 'all' or 'violating', got {push_mean!r}")
+    ea = e[:, :pull.shape[2]]
+    sq = (e * e).sum(-1)
+    d2 = sq[:, :, None] + sq[:, None, :pull.shape[2]] - 2.0 * torch.bmm(e, ea.transpose(1, 2))
+    d = d2.clamp(min=1e-12).sqrt()
+    h = torch.relu(t_p - d)
+    n_pull = float(pull.sum())
+    n_push = float(((h.detach() > 0) * push).sum() if push_mean == "violating" else push.sum())
+    return (d * pull).sum() / max(n_pull, 1.0) + (h * push).sum() / max(n_push, 1.0)
+
+
 @dataclass
 class KeyframeSamples:
     """One keyframe's training pixels: world points (N,3), cue embeddings (N,D), camera normals
@@ -331,11 +368,18 @@ class EmbeddingTrainer:
         if frame_ids.numel() == 0:
             return float("nan")
         pts, x, nrm, _valid = self.sample(frame_ids)
-        with torch.no_grad():
-            pull, push = pair_masks(x, nrm, p.t_e, p.t_n)
         F, P, _ = pts.shape
+        k = int(p.pairs_per_pixel or 0)
+        with torch.no_grad():
+            if 0 < k < P:
+                pull, push = anchor_pair_masks(x, nrm, k, p.t_e, p.t_n)
+            else:
+                pull, push = pair_masks(x, nrm, p.t_e, p.t_n)
         e = self.model(pts.reshape(-1, 3)).reshape(F, P, -1)
-        loss = push_pull_loss(e, pull, push, p.t_p, p.push_mean)
+        if 0 < k < P:
+            loss = anchor_push_pull_loss(e, pull, push, p.t_p, p.push_mean)
+        else:
+            loss = push_pull_loss(e, pull, push, p.t_p, p.push_mean)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
@@ -434,4 +478,6 @@ __all__ = [
     "pair_masks",
     "push_pull_loss",
     "push_pull_loss_reference",
+    "anchor_pair_masks",
+    "anchor_push_pull_loss",
 ]

@@ -2,7 +2,12 @@
 
 Per keyframe (:meth:`OnlineReconstructor.add_keyframe`): depth fused into the TSDF, the
 keyframe's 2-D cues computed, the MLP updated with the paper's online schedule (10 iterations,
-``EmbeddingTrainer.step``). Per update (:meth:`OnlineReconstructor.update`, every K keyframes):
+``EmbeddingTrainer.step``). With ``overlap_mlp`` (the default) a keyframe's MLP update runs in a
+worker thread while the next keyframe is fused and its cues computed (torch, SLIC, OpenCV and
+numpy release the GIL, so two cores can both work); the MLP sees the same keyframes in the same
+order as without it, so the weights are the same. ``wait`` is the time a keyframe waited for the
+previous one's MLP, ``wall`` the keyframe path's own time (what bounds the keyframe rate).
+Per update (:meth:`OnlineReconstructor.update`, every K keyframes):
 the mesh re-extracted, embeddings evaluated on its vertices, planes by mean-shift with geometry
 (``core.online.planes``), planarized, ids kept stable by Hungarian matching against the last
 update (``core.online.tracking``). Each step's wall time goes into :attr:`timings`.
@@ -16,6 +21,7 @@ update (``core.fusion.meshing.extract_mesh`` crops to the observed surface); it 
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,7 +35,7 @@ from ..planes.planarize import PlanarResult, planarize
 from .planes import OnlinePlaneParams, online_planes
 from .tracking import correspondence, match_tracks
 
-TIMED = ("read", "fusion", "cues", "mlp", "mesh", "embed", "clustering")
+TIMED = ("read", "fusion", "cues", "mlp", "wait", "mesh", "embed", "clustering")
 
 
 @dataclass
@@ -51,6 +57,7 @@ class OnlineReconstructor:
     device: str = "cpu"
     max_depth: float = 3.0
     grow_margin: float = 1.0  # metres added around a frame that reaches beyond the volume
+    overlap_mlp: bool = True  # a keyframe's MLP update runs while the next one is fused and cued
 
     def __post_init__(self):
         self.volume: TSDFVolume | None = None
@@ -60,25 +67,52 @@ class OnlineReconstructor:
         self._tracks = np.zeros(0, np.int64)  # their track ids
         self._next_id = 0
         self.timings: list[dict] = []  # one dict of seconds per keyframe
+        self._pool = ThreadPoolExecutor(1) if self.overlap_mlp else None
+        self._pending: Future | None = None
 
     # -- per keyframe ---------------------------------------------------------------------------
 
     def add_keyframe(self, color, depth, K, pose, read_seconds: float = 0.0) -> dict:
-        """Fuse, compute cues and update the MLP for one keyframe; returns its timings."""
+        """Fuse, compute cues and update the MLP for one keyframe; returns its timings (with
+        ``overlap_mlp``, ``mlp`` arrives once the update is done: :meth:`wait_mlp`)."""
         t = {"read": read_seconds}
         t0 = time.perf_counter()
         self._fuse(depth, K, pose)
         t1 = time.perf_counter()
         kc = compute_cues([color], [depth], [K], self._cue_provider(self.keyframes))
-        t2 = time.perf_counter()
         (samples,) = training_samples(kc, np.asarray(pose)[None], self.max_depth)
-        self.trainer.add_keyframe(samples.points, samples.embeddings, samples.normals)
-        self.trainer.step(self.mlp.iterations_per_keyframe)
+        t2 = time.perf_counter()
+        self.wait_mlp()
         t3 = time.perf_counter()
-        t.update(fusion=t1 - t0, cues=t2 - t1, mlp=t3 - t2)
+        t.update(fusion=t1 - t0, cues=t2 - t1, wait=t3 - t2)
+        if self._pool is None:
+            self._train(samples, t)
+        else:
+            self._pending = self._pool.submit(self._train, samples, t)
+        t["wall"] = time.perf_counter() - t0
         self.keyframes += 1
         self.timings.append(t)
         return t
+
+    def _train(self, samples, t: dict) -> None:
+        t0 = time.perf_counter()
+        self.trainer.add_keyframe(samples.points, samples.embeddings, samples.normals)
+        self.trainer.step(self.mlp.iterations_per_keyframe)
+        t["mlp"] = time.perf_counter() - t0
+
+    def wait_mlp(self) -> None:
+        """Wait for the MLP update in flight (re-raising its error, if any)."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def close(self) -> None:
+        """Finish the MLP update in flight and stop the worker thread."""
+        try:
+            self.wait_mlp()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
 
     def _cue_provider(self, keyframe: int):
         """The provider called as for keyframe ``keyframe`` of the run (compute_cues numbers the
@@ -114,7 +148,10 @@ class OnlineReconstructor:
         t = self.timings[-1] if self.timings else {}
         if self.volume is None:
             return None
+        tw = time.perf_counter()
+        self.wait_mlp()
         t0 = time.perf_counter()
+        t["wait"] = t.get("wait", 0.0) + t0 - tw
         try:
             mesh = extract_mesh(self.volume)
         except EmptyResultError:
@@ -139,5 +176,6 @@ class OnlineReconstructor:
         self._tracks = np.where(labels >= 0, track_ids[np.maximum(labels, 0)], -1)
         self._next_id = tracked.next_id
         t.update(mesh=t1 - t0, embed=t2 - t1, clustering=t3 - t2)
+        t["wall"] = t.get("wall", 0.0) + t3 - tw
         return Update(mesh, emb, labels, track_ids, planar,
                       tracked.changed_fraction if had_planes else None)

@@ -5,8 +5,12 @@
 paper's 65 ms network makes them, with depth), ``mlp`` (10 iterations), and on update keyframes
 (every K) ``mesh``, ``embed`` (MLP on the mesh vertices) and ``clustering`` (mean-shift,
 geometry, Hungarian matching, planarization); 0 on the others. ``total`` is their sum, with and
-without the cues; ``read`` (image loading) is shown apart and counted in neither. Median and 95th
-percentile over all keyframes of all the given runs, and the mean (the cost amortised over K).
+without the cues; ``read`` (image loading) is shown apart and counted in neither. When the MLP
+update overlaps the next keyframe (``OnlineReconstructor.overlap_mlp``), ``total`` is the work
+done per keyframe and ``wall`` the keyframe path's own time (fusion, cues, ``wait`` for the
+previous MLP update, the planes update): the time that has to fit in a keyframe interval.
+Median and 95th percentile over all keyframes of all the given runs, and the mean (the cost
+amortised over K).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = ("fusion", "cues", "mlp", "mesh", "embed", "clustering")
+EXTRA = (*COLUMNS, "total", "total_no_cues", "wait", "wall", "read")
 # The paper's (its section 5.5; docs/METHOD.md, Online), RTX A6000, ms per keyframe; None where
 # it gives no figure.
 PAPER_MS = {"fusion": 1, "cues": 65, "mlp": 61, "mesh": None, "embed": None, "clustering": 25,
@@ -33,6 +38,8 @@ def with_totals(rows: list[dict]) -> list[dict]:
         row["total"] = sum(row.values())
         row["total_no_cues"] = row["total"] - row["cues"]
         row["read"] = float(r.get("read", 0.0))
+        row["wait"] = float(r.get("wait", 0.0))
+        row["wall"] = float(r.get("wall", row["total"]))
         out.append(row)
     return out
 
@@ -41,7 +48,7 @@ def summarise(rows: list[dict]) -> dict:
     """``{column: {"median_ms", "p95_ms", "mean_ms"}}`` over the keyframes ``rows``."""
     rows = with_totals(rows)
     out = {}
-    for c in (*COLUMNS, "total", "total_no_cues", "read"):
+    for c in EXTRA:
         v = np.array([r[c] for r in rows], np.float64) * 1000.0
         out[c] = {"median_ms": float(np.median(v)) if len(v) else 0.0,
                   "p95_ms": float(np.percentile(v, 95)) if len(v) else 0.0,
@@ -53,7 +60,7 @@ def format_table(summary: dict, keyframes: int, every: int | None = None) -> str
     head = (f"per keyframe, ms ({keyframes} keyframes"
             + (f", planes updated every {every}" if every else "") + ")")
     lines = [head, "| stage | median | p95 | mean | paper (A6000) |", "|---|---|---|---|---|"]
-    for c in (*COLUMNS, "total", "total_no_cues", "read"):
+    for c in EXTRA:
         s = summary[c]
         paper = PAPER_MS.get(c)
         lines.append(f"| {c} | {s['median_ms']:.1f} | {s['p95_ms']:.1f} | {s['mean_ms']:.1f} | "

@@ -15,6 +15,9 @@ Sections (``--sections``, all by default):
 - ``offline``: the whole default reconstruction (``python -m core reconstruct``) of the capture
   with ``--offline-keyframes`` keyframes (new keyframe every 5 cm), wall time and report.json's
   stage seconds;
+- ``online``: the online mode on the capture's first ``--online-keyframes`` keyframes, the
+  product before issue #21 and now, interleaved block by block (online.py): per-keyframe stage
+  times and the keyframe path's wall time, median and 95th percentile;
 - ``scaling``: the stages on ``--sizes`` evenly spaced frames of the capture and on the benchmark
   scenes' keyframes, at every voxel size, one fresh process per row (scaling.py): time and peak
   memory, a table and a plot (``--plot``, PNG). The cues and the MLP fit do not depend on the
@@ -46,7 +49,7 @@ from .timing import load_average, timed
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_CAPTURE = REPO.parent / "shared" / "data" / "7scenes-redkitchen"
-SECTIONS = ("tsdf", "stages", "quality", "offline", "scaling")
+SECTIONS = ("tsdf", "stages", "quality", "offline", "scaling", "online")
 SEGMENT_PLANE = {"distance": 0.10, "iterations": 1000, "min_inliers": 100, "max_planes": 100}
 
 
@@ -76,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gt-split", default="test", help="split the default GT scenes come from")
     p.add_argument("--gt-count", type=int, default=4, help="that many of its first scenes")
     p.add_argument("--offline-keyframes", type=int, default=100)
+    p.add_argument("--online-keyframes", type=int, default=30,
+                   help="keyframes of the online section (its variants take turns)")
     p.add_argument("--mlp-iterations", type=int, default=ReconstructionConfig.mlp_iterations,
                    help="MLP fit iterations (fewer only for a quick check of the command)")
     p.add_argument("--sections", default=",".join(SECTIONS), help="comma-separated subset")
@@ -260,6 +265,11 @@ def run_section(name: str, a: argparse.Namespace, result: dict, peer: Open3DPeer
         result["quality"] = quality_section(scenes, peer, a.voxels[0], a.repeats, config)
     elif name == "offline":
         result["offline"] = offline_section(a.capture, a.offline_keyframes, workdir, config)
+    elif name == "online":
+        from .online import online_section
+
+        frames = load_frames(a.capture, keyframes=True, config=config)
+        result["online"] = online_section(frames, config, a.online_keyframes)
     elif name == "scaling":
         result["scaling"] = scaling_section(a.capture, scenes, a.sizes, a.voxels, workdir,
                                             config)

@@ -108,6 +108,12 @@ def offline_table(r: dict) -> str:
                                                           f"{r['wall_s']:.2f}"]]))
 
 
+def _online_table(section: dict) -> str:
+    from .online import online_table
+
+    return online_table(section)
+
+
 def markdown(result: dict) -> str:
     parts = [f"# Speed: {Path(result['capture']).name}, medians of {result['repeats']} runs "
              f"after a warm-up", "",
@@ -119,7 +125,9 @@ def markdown(result: dict) -> str:
                 ("quality", "Grouping speed and quality on benchmark scenes", quality_tables),
                 ("scaling", "Scaling: one fresh process per row (seconds, peak resident MiB)",
                  scaling_table),
-                ("offline", "Whole offline reconstruction", offline_table)]
+                ("offline", "Whole offline reconstruction", offline_table),
+                ("online", "Online mode per keyframe, before and now (interleaved)",
+                 _online_table)]
     for key, title, fn in sections:
         if result.get(key):
             parts += ["", f"## {title}", "", fn(result[key])]

@@ -12,6 +12,8 @@ from core.embeddings.mlp import (
     HarmonicEncoding,
     KeyframeSamples,
     MLPParams,
+    anchor_pair_masks,
+    anchor_push_pull_loss,
     fit_offline,
     fit_online,
     online_iterations,
@@ -165,3 +167,55 @@ def test_buffer_limits_and_errors():
     with pytest.raises(ValueError, match="same number"):
         trainer.add_keyframe(np.zeros((5, 3)), np.zeros((4, 3)), np.zeros((5, 3)))
     assert trainer.embed(np.zeros((0, 3))).shape == (0, 3)
+
+
+def _cue_batch(F: int, P: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randint(0, 3, (F, P, 3), generator=g).float()
+    n = torch.nn.functional.normalize(
+        torch.randn(F, P, 3, generator=g) + torch.tensor([0, 0, 2.0]), dim=-1)
+    return g, x, n
+
+
+def test_anchor_loss_is_the_loss_over_the_anchor_columns():
+    """Each pixel against the frame's first A pixels: the same masks as pair_masks' first A
+    columns, and the same value and gradient as the autograd loss over those pairs only."""
+    g, x, n = _cue_batch(3, 50)
+    pull_a, push_a = anchor_pair_masks(x, n, 8)
+    pull, push = pair_masks(x, n)
+    assert torch.equal(pull_a, pull[:, :, :8]) and torch.equal(push_a, push[:, :, :8])
+    e = torch.randn(3, 50, 3, generator=g, requires_grad=True)
+    cols = torch.zeros(50, 50)
+    cols[:, :8] = 1
+    for mean in ("all", "violating"):
+        fast = anchor_push_pull_loss(e, pull_a, push_a, 1.0, mean)
+        (g1,) = torch.autograd.grad(fast, e)
+        if mean == "all":
+            ref = push_pull_loss_reference(e, pull * cols, push * cols, 1.0)
+            (g2,) = torch.autograd.grad(ref, e)
+            assert torch.allclose(fast, ref, atol=1e-5)
+            assert torch.allclose(g1, g2, atol=1e-5)
+        assert torch.isfinite(g1).all() and g1.abs().sum() > 0
+
+
+def test_anchor_loss_estimates_the_all_pairs_loss():
+    """On random pixels the 32-anchor loss is within a few percent of the all-pairs loss (each
+    anchor pair is a uniform draw among a frame's pairs), at 32/400 of the pairs."""
+    g, x, n = _cue_batch(8, 400, seed=1)
+    e = torch.randn(8, 400, 3, generator=g) * 0.6
+    full = float(push_pull_loss(e, *pair_masks(x, n)))
+    est = float(anchor_push_pull_loss(e, *anchor_pair_masks(x, n, 32)))
+    assert abs(est - full) < 0.05 * full
+
+
+def test_exact_pairs_stay_one_setting_away():
+    """pairs_per_pixel=0 is the paper's all-pairs loss: a different fit from the default's."""
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(2000, 3)).astype(np.float32)
+    emb = (pts[:, :1] > 0).astype(np.float32).repeat(3, 1)
+    nrm = np.tile([0, 0, 1.0], (2000, 1)).astype(np.float32)
+    frames = [KeyframeSamples(pts, emb, nrm)] * 2
+    w = [fit_offline(frames, MLPParams(offline_iterations=3, pairs_per_pixel=k)).model
+         .state_dict() for k in (0, 32, 32)]
+    assert all(torch.equal(w[1][k], w[2][k]) for k in w[1])  # deterministic
+    assert not all(torch.equal(w[0][k], w[1][k]) for k in w[0])

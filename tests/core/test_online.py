@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from core.fusion.tsdf import TSDFParams, TSDFVolume, grow_volume
 from core.online.meanshift import MeanShiftParams, mean_shift
@@ -239,8 +240,35 @@ def test_reconstructor_gives_each_keyframe_its_index_and_grows_the_volume():
         dims.append(np.prod(rec.volume.dims))
     assert seen == [0, 1, 2, 3]
     assert dims[-1] > dims[0]  # later cameras see beyond the first frame's box
+    rec.wait_mlp()  # the last keyframe's MLP update runs beside the keyframe path
     assert rec.trainer.iterations == 8
     update = rec.update()
     assert update is not None and len(update.track_ids) >= 3
     assert update.changed_fraction is None  # the first assignment
     assert sorted(update.track_ids) == list(update.track_ids)
+
+
+def test_mlp_overlap_gives_the_same_weights_and_planes_as_in_line():
+    """The MLP update running in a worker thread beside the next keyframe's fusion and cues
+    trains on the same keyframes in the same order: bit-identical weights and planes."""
+    from core.cues import make_provider
+    from core.embeddings.mlp import MLPParams
+    from core.online.reconstructor import OnlineReconstructor
+
+    recs = [OnlineReconstructor(TSDFParams(voxel_size=0.08), MLPParams(iterations_per_keyframe=3),
+                                provider=make_provider("default"), overlap_mlp=overlap)
+            for overlap in (False, True)]
+    for pose in camera_path(8)[::2]:
+        depth = render_depth(pose)
+        color = np.dstack([(np.clip(depth / 5, 0, 1) * 255).astype(np.uint8)] * 3)
+        for rec in recs:
+            t = rec.add_keyframe(color, depth, K, pose)
+            assert t["wall"] >= t["fusion"] + t["cues"]
+    updates = [rec.update() for rec in recs]
+    for rec in recs:
+        assert rec.trainer.iterations == 12 and all("mlp" in t for t in rec.timings)
+        rec.close()
+    weights = [rec.trainer.model.state_dict() for rec in recs]
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert np.array_equal(updates[0].labels, updates[1].labels)
+    assert np.array_equal(updates[0].embeddings, updates[1].embeddings)

@@ -35,7 +35,8 @@ def scene(tmp_path_factory) -> Path:
 def run_speed(scene: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "lab", "speed", "--capture", str(scene), "--gt-scenes",
            str(scene), "--sizes", "3,6", "--voxels", "0.08", "--repeats", "1",
-           "--mlp-iterations", "3", "--offline-keyframes", "4", "--out", str(out), *extra]
+           "--mlp-iterations", "3", "--offline-keyframes", "4", "--online-keyframes", "6",
+           "--out", str(out), *extra]
     return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
 
 
@@ -64,10 +65,16 @@ def test_speed_end_to_end_without_peer(scene, tmp_path):
         assert row["peak_total_mib"] > 0 and row["seconds"]["fusion"] > 0
     assert "error" not in result["offline"], result["offline"]
     assert result["offline"]["counts"]["keyframes"] <= 4
+    online = result["online"]
+    assert online["keyframes"] == 6 and set(online["variants"]) == {"before", "pairs", "product"}
+    for name, summary in online["variants"].items():
+        assert summary["mlp"]["median_ms"] > 0 and summary["wall"]["median_ms"] > 0, name
+        assert summary["mesh"]["p95_ms"] > 0  # a planes update every 5 keyframes
+    assert online["variants"]["before"]["wait"]["p95_ms"] < 1  # nothing to wait for before
     md = (tmp_path / "out" / "speed.md").read_text()
     assert md == proc.stdout
     for title in ("## TSDF fusion", "## Stages alone", "## Grouping speed and quality",
-                  "## Scaling", "## Whole offline reconstruction"):
+                  "## Scaling", "## Whole offline reconstruction", "## Online mode"):
         assert title in md
     png = cv2.imread(str(tmp_path / "out" / "speed-scaling.png"))
     assert png is not None and png.shape[0] > 100 and png.shape[1] > 2 * png.shape[0]
