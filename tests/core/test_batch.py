@@ -172,3 +172,30 @@ def test_ray_tasks_on_a_local_ray(repo_root, captures, tmp_path):
     got = rows(out)
     assert got["a"]["status"] == "done" and got["a"]["planes"] >= 5
     assert got["bad"]["status"] == "failed" and "frame-000003.depth.png" in got["bad"]["error"]
+
+
+CLUSTER = """
+import sys, ray
+ctx = ray.init(num_cpus=2, include_dashboard=False)
+print(ctx.address_info["gcs_address"], flush=True)
+sys.stdin.read()  # until the test closes our stdin
+ray.shutdown()
+"""
+
+
+def test_same_command_joins_an_existing_ray_cluster(repo_root, captures, tmp_path):
+    """``--ray ADDRESS``: a cluster another process runs; the core package is shipped to it."""
+    pytest.importorskip("ray")
+    cluster = subprocess.Popen([sys.executable, "-c", CLUSTER], cwd=tmp_path,
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)
+    try:
+        address = cluster.stdout.readline().strip()
+        assert address, "the Ray cluster did not start"
+        out = tmp_path / "out"
+        proc = batch(repo_root, captures["a"], "--out", out, "--ray", address, *GEOMETRY)
+        assert proc.returncode == 0, proc.stderr
+        assert rows(out)["a"]["status"] == "done"
+    finally:
+        cluster.stdin.close()
+        cluster.wait(timeout=120)
