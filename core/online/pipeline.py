@@ -7,8 +7,9 @@ the planes are updated and an intermediate result folder is written, atomically
 ``core.results.write.write_result``), to ``DIR/partials/NNNNN`` (NNNNN = keyframes so far; the
 two newest are kept, so a reader never sees a folder being replaced), and a progress line with
 ``"partial": {"out", "keyframes", "planes"}`` says so (core/progress.py). The final result goes
-to ``DIR`` as offline, with ``partials/`` removed; a failed or cancelled run removes
-``partials/`` too.
+to ``DIR`` as offline, and the partial folders this run wrote are removed (``partials/`` too when
+the run created it and left it empty); a failed or cancelled run does the same. Nothing the run did
+not write is removed: a partial name that already exists is skipped (``NNNNN.1``, ...).
 
 Online extras in the files: each planes.json entry has ``track_id`` (stable across updates) and
 its colour follows the track id; report.json has ``online`` (per-keyframe seconds, their
@@ -31,7 +32,7 @@ from ..errors import CaptureError, EmptyResultError
 from ..imageio import working_size
 from ..progress import Progress
 from ..results.write import write_result
-from ..results.writer import ResultWriter
+from ..results.writer import OutputLock, ResultWriter
 from ..runtime import resolve_device, torch_threads
 from .reconstructor import OnlineReconstructor, Update
 from .stream import StreamOptions, keyframe_stream
@@ -75,8 +76,9 @@ def _online_report(rec: OnlineReconstructor, stability: list, config: Reconstruc
 def write_update(out: Path, update: Update, capture: Capture, keep: list[int],
                  config: ReconstructionConfig, device: str, stage_seconds: dict, online: dict,
                  partial: bool) -> dict:
-    """One result folder for ``update``: the offline format plus the online extras."""
-    with ResultWriter(out) as writer:
+    """One result folder for ``update``: the offline format plus the online extras (the run
+    already holds the lock on the output folder)."""
+    with ResultWriter(out, lock=False) as writer:
         summary = write_result(writer, capture, keep, config, update.mesh, update.planar,
                                update.embeddings, device, stage_seconds, {},
                                track_ids=update.track_ids,
@@ -92,15 +94,38 @@ def reconstruct_online(capture_path: str | Path, out_dir: str | Path,
     out_dir = Path(out_dir)
     device = resolve_device(config.device)
     partials = out_dir / PARTIALS
+    created = not partials.exists()
+    written: list[Path] = []
     try:
-        with torch_threads(1, device):  # small ops: one thread is faster on a shared machine
-            return _run(capture_path, out_dir, partials, config, progress, device)
+        with OutputLock(out_dir), torch_threads(1, device):  # one thread: faster when shared
+            return _run(capture_path, out_dir, partials, config, progress, device, written)
     finally:
-        shutil.rmtree(partials, ignore_errors=True)
+        _remove_partials(partials, written, created)
+
+
+def _remove_partials(partials: Path, written: list[Path], created: bool) -> None:
+    """Remove the partial folders this run wrote, and ``partials`` when this run created it and
+    nothing else is in it; never anything else."""
+    for folder in written:
+        shutil.rmtree(folder, ignore_errors=True)
+    if created:
+        try:
+            partials.rmdir()
+        except OSError:  # absent, or holds something this run did not write
+            pass
+
+
+def _fresh(path: Path) -> Path:
+    """``path``, or ``path.1``, ``path.2``... when something not written by this run is there."""
+    candidate, k = path, 0
+    while candidate.exists() or candidate.is_symlink():
+        k += 1
+        candidate = path.with_name(f"{path.name}.{k}")
+    return candidate
 
 
 def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConfig,
-         progress: Progress, device: str) -> dict:
+         progress: Progress, device: str, written: list[Path]) -> dict:
     progress.stage("read", "waiting for frames" if config.follow else "reading the capture")
     stream = keyframe_stream(capture_path, config.keyframe_translation, config.keyframe_rotation,
                              config.max_keyframes, config.scale,
@@ -109,7 +134,6 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
     keep: list[int] = []
     rec, update, capture = None, None, None
     stability: list[dict] = []
-    written: list[Path] = []
     total = None
     for sk in stream:
         if rec is None:
@@ -129,16 +153,16 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
         if n % max(1, config.online_every) == 0:
             update = _update(rec, stability, n)
             if update is not None and len(update.track_ids):
-                out = partials / f"{n:05d}"
+                out = _fresh(partials / f"{n:05d}")
                 t = time.perf_counter()
+                written.append(out)
                 write_update(out, update, capture, keep, config,
                              device, progress.stage_seconds, _online_report(rec, stability, config),
                              partial=True)
                 rec.timings[-1]["write"] = time.perf_counter() - t
-                written.append(out)
                 for old in written[:-KEEP_PARTIALS]:
                     shutil.rmtree(old, ignore_errors=True)
-                written = written[-KEEP_PARTIALS:]
+                del written[:-KEEP_PARTIALS]
                 progress.partial(str(out), n, len(update.track_ids))
     if rec is None:
         raise EmptyResultError(f"{capture_path}: no keyframes arrived")

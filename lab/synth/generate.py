@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -56,12 +57,42 @@ def _depth_mm(depth_m: np.ndarray) -> np.ndarray:
     return np.clip(np.round(d * 1000.0), 0, 65534).astype(np.uint16)
 
 
+_SCENE_FILE = re.compile(
+    r"(camera-intrinsics\.txt|frame-\d{6}\.(color\.png|color\.jpg|depth\.png|pose\.txt)|"
+    r"gt/(planes\.json|planes_mesh\.ply|scene\.json|report\.json)|"
+    r"gt/instances/frame-\d{6}\.png|gt/depth_clean/frame-\d{6}\.depth\.png)")
+
+
+def _scene_files(folder: Path) -> list[str]:
+    """Every file under ``folder`` as a relative POSIX path."""
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
+                  if p.is_file() or p.is_symlink())
+
+
+def _written_by_synth(old: Path) -> set[str]:
+    """The files of an earlier scene that synth wrote: those its report lists, or (scenes from
+    before the list) those named as synth names them."""
+    try:
+        listed = json.loads((old / "gt" / "report.json").read_text()).get("files")
+    except (OSError, ValueError, AttributeError):
+        listed = None
+    if isinstance(listed, list):
+        return {str(x) for x in listed}
+    return {f for f in _scene_files(old) if _SCENE_FILE.fullmatch(f)}
+
+
 def _publish(staging: Path, out: Path) -> None:
-    """Move ``staging`` to ``out``, replacing an earlier synthetic scene (never other data)."""
+    """Move ``staging`` to ``out``, replacing an earlier synthetic scene. Files in ``out`` that
+    synth did not write are moved into the new scene first: never deleted."""
     if out.exists():
         if out.is_dir() and not any(out.iterdir()):
             out.rmdir()
         elif (out / "gt" / "report.json").is_file():
+            ours, new = _written_by_synth(out), set(_scene_files(staging))
+            for rel in _scene_files(out):
+                if rel not in ours and rel not in new:
+                    (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(out / rel, staging / rel)
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
             os.replace(out, old / out.name)
             os.replace(staging, out)
@@ -79,9 +110,14 @@ def build(seed: int, preset: str, frames: int, size: tuple[int, int]):
         rng_scene, rng_cam, rng_noise, rng_color = _rngs(seed, preset, attempt)
         scene = build_scene(preset, seed, rng_scene)
         geom = Geometry(scene)
+        style = {}
+        if preset == "varied":
+            from .varied import camera_style
+
+            style = camera_style(rng_cam)
         K = intrinsics(size, rng_cam)
         try:
-            poses = camera_path(scene, geom, K, size, frames, rng_cam)
+            poses = camera_path(scene, geom, K, size, frames, rng_cam, **style)
         except RuntimeError:
             continue
         return scene, geom, K, poses, rng_noise, rng_color
@@ -226,6 +262,7 @@ def generate_scene(out: str | os.PathLike, seed: int, preset: str = "default", f
             report["seconds_per_frame"]["cycles_render"] = round(float(np.median(color_seconds)), 3)
             report["seconds"]["cycles_cpu"] = round(cycles_cpu, 3)
             report["seconds_per_frame"]["cycles_cpu"] = round(cycles_cpu / len(poses), 3)
+        report["files"] = _scene_files(staging) + ["gt/report.json"]
         (staging / "gt" / "report.json").write_text(json.dumps(report, indent=1))
         _publish(staging, out)
     except BaseException:
