@@ -15,3 +15,13 @@ class MemoryBudgetError(AirPlanesError):
 
 class EmptyResultError(AirPlanesError):
     """A stage produced nothing to work on (no keyframes, an empty mesh, no planes)."""
+
+
+class OutputError(AirPlanesError):
+    """The result folder (``--out``) cannot be written: a file, someone else's folder, locked by
+    another run, read-only or full."""
+
+
+class InputError(AirPlanesError):
+    """A file given to a command (a result folder, a PLY, a planes document) is unreadable or
+    malformed; the message names the file and what is wrong."""

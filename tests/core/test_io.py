@@ -8,9 +8,10 @@ import json
 import numpy as np
 import pytest
 
+from core.errors import OutputError
 from core.progress import Progress
 from core.results.ply import read_ply, write_ply
-from core.results.writer import ResultWriter
+from core.results.writer import MANIFEST, ResultWriter, recover
 
 
 def test_ply_round_trip(tmp_path):
@@ -33,17 +34,36 @@ def test_ply_rejects_garbage(tmp_path):
         read_ply(tmp_path / "bad.ply")
 
 
-def test_result_writer_commits_atomically(tmp_path):
-    out = tmp_path / "out"
+def _old_result(out):
     out.mkdir()
     (out / "planes.json").write_text("old")
+    (out / "report.json").write_text('{"complete": true}')
+    return out
+
+
+def test_result_writer_commits_atomically(tmp_path):
+    out = _old_result(tmp_path / "out")
+    (out / "notes.txt").write_text("mine")
     with ResultWriter(out) as w:
         w.write_json("planes.json", {"new": 1})
         w.write_json("report.json", {"complete": True})
         assert (out / "planes.json").read_text() == "old"  # nothing moved before commit
         w.commit()
     assert json.loads((out / "planes.json").read_text()) == {"new": 1}
-    assert sorted(p.name for p in out.iterdir()) == ["planes.json", "report.json"]
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "notes.txt", "planes.json",
+                                                     "report.json"]
+    assert (out / "notes.txt").read_text() == "mine"  # not a result file: kept
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.lock", "out"]  # nothing staged
+
+
+def test_result_writer_drops_old_result_files_the_new_one_lacks(tmp_path):
+    out = tmp_path / "out"
+    for files in ({"a.json": 1, "report.json": 2}, {"report.json": 3}):
+        with ResultWriter(out) as w:
+            for name, value in files.items():
+                w.write_json(name, value)
+            w.commit()
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "report.json"]
 
 
 def test_result_writer_leaves_nothing_on_failure(tmp_path):
@@ -52,7 +72,49 @@ def test_result_writer_leaves_nothing_on_failure(tmp_path):
         with ResultWriter(out) as w:
             w.write_json("planes.json", {})
             raise RuntimeError("boom")
-    assert list(out.iterdir()) == []
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] == [".out.lock"]
+
+
+def test_result_writer_refuses_a_file_and_a_foreign_folder(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="is a file"):
+        ResultWriter(tmp_path / "file")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "thesis.tex").write_text("x")
+    with pytest.raises(OutputError, match="thesis.tex.*no AirPlanes result"):
+        ResultWriter(tmp_path / "docs")
+    assert (tmp_path / "docs" / "thesis.tex").read_text() == "x"
+
+
+def test_a_second_writer_into_the_same_folder_is_refused(tmp_path):
+    out = tmp_path / "out"
+    with ResultWriter(out) as first:
+        with pytest.raises(OutputError, match=r"another run \(pid \d+\)"):
+            ResultWriter(out)
+        first.write_json("report.json", {"complete": True})
+        first.commit()
+    with ResultWriter(out) as again:  # released after the commit
+        again.abort()
+
+
+def test_recover_puts_back_what_a_killed_commit_had_moved(tmp_path):
+    out = _old_result(tmp_path / "out")
+    staged = tmp_path / ".out.staging-dead"
+    staged.mkdir()
+    (staged / "planes.json").write_text("new")
+    (staged / MANIFEST).write_text(json.dumps({"files": {"planes.json": 3}}))
+    (staged / "notes.txt").write_text("mine")  # carried over before the kill
+    (tmp_path / ".out.old-dead").mkdir()
+    with ResultWriter(out) as w:  # a new run repairs before staging
+        w.abort()
+    assert (out / "notes.txt").read_text() == "mine" and (out / "planes.json").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.lock", "out"]
+
+
+def test_recover_restores_the_old_folder_moved_aside(tmp_path):
+    old = _old_result(tmp_path / ".out.old-dead")
+    recover(tmp_path / "out")
+    assert not old.exists() and (tmp_path / "out" / "planes.json").read_text() == "old"
 
 
 def test_progress_lines_are_json_and_monotonic():
