@@ -175,7 +175,10 @@ def read(path: Path) -> Capture:
         raise CaptureError(f"{path}: no <document><chunk> (not a Metashape camera export)")
     sensors = {}
     for s in chunk.iterfind("sensors/sensor"):
-        sensors[s.get("id")] = _sensor(s, f"{path} (sensor {s.get('id')})")
+        try:  # a sensor no aligned camera uses may be uncalibrated: fail only when one does
+            sensors[s.get("id")] = _sensor(s, f"{path} (sensor {s.get('id')})")
+        except CaptureError as exc:
+            sensors[s.get("id")] = exc
     components = {c.get("id"): _similarity(c.find("transform"), f"{path} (component "
                                                                  f"{c.get('id')})")
                   for c in chunk.iterfind("components/component")}
@@ -195,6 +198,8 @@ def read(path: Path) -> Capture:
             continue
         if cam.get("sensor_id") not in sensors:
             raise CaptureError(f"{where}: sensor_id {cam.get('sensor_id')} is not in <sensors>")
+        if isinstance(sensors[cam.get("sensor_id")], CaptureError):
+            raise sensors[cam.get("sensor_id")]
         K, size, dist = sensors[cam.get("sensor_id")]
         Tc = _numbers(cam.find("transform"), 16, f"{where} <transform>").reshape(4, 4)
         Tc = validate_pose(Tc, f"{where} <transform>")

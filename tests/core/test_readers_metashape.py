@@ -189,3 +189,15 @@ def test_metashape_malformed_files_name_the_file(tmp_path):
     (tmp_path / "m" / "images" / "IMG_0001.JPG").unlink()
     with pytest.raises(CaptureError, match=r"camera IMG_0001\): no image named IMG_0001"):
         read_capture(path)
+
+
+def test_metashape_unused_uncalibrated_sensor_is_no_error(tmp_path):
+    path = write_xml(tmp_path / "u")
+    extra = '<sensor id="1" label="unknown" type="frame"><resolution width="10" height="10"/>' \
+            "</sensor></sensors>"
+    path.write_text(path.read_text().replace("</sensors>", extra))
+    assert len(read_capture(path).frames) == N
+    path.write_text(path.read_text().replace('sensor_id="0" component_id="0" label="IMG_0001"',
+                                             'sensor_id="1" component_id="0" label="IMG_0001"'))
+    with pytest.raises(CaptureError, match=r"cameras.xml \(sensor 1\): no <calibration>"):
+        read_capture(path)
