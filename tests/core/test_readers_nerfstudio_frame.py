@@ -129,3 +129,27 @@ def test_malformed_dataparser_names_the_file(tmp_path):
     path.write_text(json.dumps({"transform": [[1, 0, 0]], "scale": 1.0}))
     with pytest.raises(CaptureError, match="dataparser_transforms.json 'transform': expected 12"):
         read_capture(root)
+
+
+def test_a_transforms_json_written_on_windows(tmp_path):
+    """The keys and values of a real nerfstudio transforms.json made on Windows (one frame of
+    it, quoted in a public repository's docstring): OPENCV distortion, a Windows path."""
+    T = [[0.2231971415763487, -0.9588444697581704, 0.1755001960292933, -0.5456329668801857],
+         [0.8525012253216967, 0.2793146619321971, 0.4418427100843786, 0.5479332166190242],
+         [-0.4726782169903253, 0.05099610224198986, 0.8797583195054035, 6.0685035316099265],
+         [0.0, 0.0, 0.0, 1.0]]
+    meta = {"fl_x": 386.77627031025804, "fl_y": 387.0815437667829, "cx": 319.556497088614,
+            "cy": 244.210178136688, "w": 640, "h": 480, "camera_model": "OPENCV",
+            "k1": -0.04320926712496241, "k2": 0.03283919508795189, "p1": -0.003930289929289693,
+            "p2": 0.001183353703859939,
+            "frames": [{"file_path": "images\\frame_00944.jpg", "transform_matrix": T}]}
+    root = tmp_path / "processed-data"
+    image(root / "images" / "frame_00944.jpg", (640, 480))
+    root.mkdir(exist_ok=True)
+    (root / "transforms.json").write_text(json.dumps(meta, indent=4))
+    cap = read_capture(root)
+    f = cap.frames[0]
+    assert f.name == "images/frame_00944" and "undistorted" in cap.metadata
+    assert np.array_equal(f.K, [[386.77627031025804, 0, 319.556497088614 - 0.5],
+                                [0, 387.0815437667829, 244.210178136688 - 0.5], [0, 0, 1]])
+    assert np.abs(f.cam_to_world - np.asarray(T) @ GL).max() < 1e-6
