@@ -81,6 +81,8 @@ def _read_planes_json(path: Path) -> dict:
             doc = json.load(fh)
     except (OSError, ValueError) as exc:
         raise ResultError(f"{path}: unreadable: {exc}") from None
+    except RecursionError:
+        raise ResultError(f"{path}: unreadable: JSON nested too deeply") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("planes"), list):
         raise ResultError(f"{path}: expected an object with a 'planes' list")
     if doc.get("version", 1) != 1:
@@ -117,6 +119,19 @@ def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
 def _group_starts(sorted_keys: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (np.searchsorted(sorted_keys, ids, side="left"),
             np.searchsorted(sorted_keys, ids, side="right"))
+
+
+def _check_not_empty(directory: Path, planes: list[PlaneRecord], n_vertices: int) -> None:
+    """A plane with no vertices means planes.json and the mesh disagree (a damaged or mixed
+    folder): refuse rather than import empty plane objects."""
+    if planes and n_vertices == 0:
+        raise ResultError(f"{directory / PLANAR_MESH}: the planar mesh has no vertices; the "
+                          "result is empty or damaged: run the reconstruction again")
+    empty = [p.id for p in planes if len(p.vertices) == 0]
+    if empty:
+        raise ResultError(f"{directory}: planes {', '.join(map(str, empty[:10]))} of "
+                          f"{PLANES_JSON} have no vertices in {PLANAR_MESH}; the two files do not "
+                          "belong together: run the reconstruction again")
 
 
 def read_result(directory: str | os.PathLike) -> ResultData:
@@ -176,6 +191,7 @@ def read_result(directory: str | os.PathLike) -> ResultData:
             faces=local[faces[f_order[f_start[i]:f_end[i]]]].astype(np.int32),
             embedding_rgb=None if embedding_rgb is None else embedding_rgb[idx],
         ))
+    _check_not_empty(directory, planes, len(vertices))
     capture = str(doc.get("capture") or "")
     name = Path(capture).name if capture else directory.name
     align = doc.get("z_up_alignment")

@@ -112,6 +112,9 @@ class ReconstructionConfig:
     scale: float = option(1.0, "metres per capture unit (for captures whose poses are not "
                                "metric, such as COLMAP)", group="capture", min=0.0,
                           min_exclusive=True, soft_max=100.0)
+    allow_outside_paths: bool = option(
+        False, "let the capture's files name images outside the capture folder (absolute "
+               "paths, ../); off, such a capture is refused", group="capture")
     # Keyframes (docs/METHOD.md, Keyframes).
     keyframe_translation: float = option(
         MIN_TRANSLATION_M, "camera motion that makes a new keyframe", label="Keyframe Distance",

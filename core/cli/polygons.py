@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ from ..polygons.export import planes_document, write_planes_document
 from ..polygons.gaps import close_gaps
 from ..polygons.outline import PlanePolygon, mesh_polygons
 from ..results.ply import read_ply
+from ..results.writer import os_error_text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,15 +32,31 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Clean plane polygons of a result folder, as JSON.")
     p.add_argument("result", help="result folder written by `python -m core reconstruct`")
     p.add_argument("--out", required=True, help="planes document to write (JSON)")
-    p.add_argument("--tolerance", type=float, default=0.02,
-                   help="metres a simplified boundary may stray from the traced one")
+    p.add_argument("--tolerance", type=_number(0.0005, 1.0), default=0.02,
+                   help="metres a simplified boundary may stray from the traced one "
+                        "(0.0005 to 1)")
     p.add_argument("--close-gaps", action="store_true",
                    help="extend neighbouring planes to their intersection lines")
-    p.add_argument("--max-gap", type=float, default=0.15,
-                   help="widest gap (metres) --close-gaps closes")
-    p.add_argument("--min-angle", type=float, default=30.0,
-                   help="planes meeting at a smaller angle (degrees) are left apart")
+    p.add_argument("--max-gap", type=_number(0.0, 10.0), default=0.15,
+                   help="widest gap (metres) --close-gaps closes (0 to 10)")
+    p.add_argument("--min-angle", type=_number(0.0, 90.0), default=30.0,
+                   help="planes meeting at a smaller angle (degrees) are left apart (0 to 90)")
     return p
+
+
+def _number(low: float, high: float):
+    """An argparse type: a finite number from ``low`` to ``high``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"a number expected, got {text!r}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"must be from {low:g} to {high:g}, not {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
 
 
 def main(argv: list[str]) -> int:
@@ -54,9 +72,19 @@ def main(argv: list[str]) -> int:
                                             args.min_angle), [len(ps) for ps in per_plane])
         doc = planes_document(per_plane, records, up=up)
         write_planes_document(args.out, doc)
-    except (ValueError, OSError) as exc:
+    except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:
+        print(f"error: {os_error_text(exc)}", file=sys.stderr)
+        return 1
+    except MemoryError:
+        print(f"error: {args.result}: out of memory tracing the polygons; try a larger "
+              "--tolerance", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("error: cancelled", file=sys.stderr)
+        return 130
     _print_summary(records, doc, vertices, plane_id, traced - start,
                    time.perf_counter() - traced, args.out)
     return 0
@@ -76,14 +104,22 @@ def read_result(folder: Path) -> tuple[list[dict], list[float] | None,
         for r in records:
             r["id"], r["offset"] = int(r["id"]), float(r["offset"])
             r["normal"] = [float(x) for x in r["normal"]]
+            if len(r["normal"]) != 3 or not np.all(np.isfinite(r["normal"] + [r["offset"]])) \
+                    or np.linalg.norm(r["normal"]) < 1e-6:
+                raise ValueError(f"plane {r['id']}: normal and offset must be finite, the normal "
+                                 "3 numbers, not zero")
             r["color"], r["kind"] = r.get("color", [0.8, 0.8, 0.8]), str(r.get("kind", ""))
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ValueError(f"{planes_path}: malformed planes file ({exc!r})") from None
+    except RecursionError:
+        raise ValueError(f"{planes_path}: malformed planes file (nested too deeply)") from None
     for r, name in zip(records, plane_names(records)):
         r["name"] = name
     vertices, faces, attrs = read_ply(mesh_path)
     if "plane_id" not in attrs:
         raise ValueError(f"{mesh_path}: no per-vertex plane_id")
+    if not np.all(np.isfinite(vertices)):
+        raise ValueError(f"{mesh_path}: vertex positions are not all finite")
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise ValueError(f"{mesh_path}: faces index vertices outside 0..{len(vertices) - 1}")
     return records, meta.get("up"), (vertices, faces, attrs["plane_id"].astype(np.int64))

@@ -25,6 +25,8 @@ from ..config import (
 )
 from ..errors import AirPlanesError
 from ..progress import Progress
+from ..readers.common import outside_paths_allowed
+from ..results.writer import os_error_text
 
 GROUPS = {  # argparse group titles, in the order the help lists them
     "method": "method", "capture": "capture", "keyframes": "keyframes", "depth": "depth",
@@ -132,7 +134,8 @@ def main(argv: list[str]) -> int:
         else:
             from ..pipeline import reconstruct
 
-        reconstruct(args.capture, args.out, config, progress)
+        with outside_paths_allowed(config.allow_outside_paths):
+            reconstruct(args.capture, args.out, config, progress)
         return 0
     except (Cancelled, KeyboardInterrupt):
         progress.error("cancelled")
@@ -143,6 +146,12 @@ def main(argv: list[str]) -> int:
     except MemoryError:
         progress.error("out of memory: try a larger --voxel-size, a smaller --max-depth or "
                        "fewer --max-keyframes")
+        return 1
+    except OSError as exc:  # permissions, a full disk, a vanished file: say which and why
+        progress.error(os_error_text(exc))
+        return 1
+    except RecursionError:
+        progress.error(f"{args.capture}: a capture file is nested too deeply to read")
         return 1
     except Exception as exc:  # an unexpected bug: still one error line, details on stderr
         traceback.print_exc(file=sys.stderr)

@@ -20,11 +20,13 @@ def load_depth(capture: Capture, frame: Frame, size: tuple[int, int] | None = No
     if raw.ndim != 2:
         raise CaptureError(
             f"{frame.depth_path}: depth must be a single-channel image, got {raw.shape}")
+    check_depth_image(frame, raw)
     valid = np.ones(raw.shape, dtype=bool)
     for bad in capture.depth_invalid:
         valid &= raw != bad
     depth = np.where(valid, raw.astype(np.float32) * np.float32(capture.depth_scale), np.float32(0))
     depth[~np.isfinite(depth)] = 0
+    check_depth_range(frame, depth, capture.depth_scale)
     drop_low_confidence(capture, frame, depth, min_confidence)
     if size is not None and tuple(size) != depth.shape[::-1]:
         depth = cv2.resize(depth, tuple(size), interpolation=cv2.INTER_NEAREST)
@@ -45,6 +47,46 @@ def drop_low_confidence(capture: Capture, frame: Frame, depth: np.ndarray,
     depth[level < min_confidence] = 0
 
 
+PLAUSIBLE_DEPTH_M = (0.02, 100.0)  # a room's median depth lies well inside this
+
+
+def check_aspect(path, size: tuple[int, int], expected: tuple[int, int] | None, what: str) -> None:
+    """Refuse an image whose aspect ratio differs from the one its intrinsics are for: stretched
+    to fit, it would be fused with the wrong K."""
+    if expected is None or not expected[0] or not expected[1]:
+        return
+    ratio, want = size[0] / size[1], expected[0] / expected[1]
+    if abs(ratio / want - 1) > 0.01:
+        raise CaptureError(
+            f"{path}: {what} is {size[0]}x{size[1]} (aspect {ratio:.3f}) but the capture's "
+            f"intrinsics are for {expected[0]}x{expected[1]} (aspect {want:.3f}); export it at "
+            "the camera's resolution")
+
+
+def check_depth_image(frame: Frame, raw: np.ndarray) -> None:
+    """Depth must be 16-bit or float, with the aspect its intrinsics are for."""
+    if raw.dtype in (np.uint8, np.int8):
+        raise CaptureError(
+            f"{frame.depth_path}: 8-bit depth image (frame {frame.name}); depth must be 16-bit "
+            "(millimetres) or float: an 8-bit image is a picture of depth, not depth")
+    expected = frame.depth_size if frame.depth_size is not None else frame.color_size
+    check_aspect(frame.depth_path, raw.shape[::-1], expected, "depth image")
+
+
+def check_depth_range(frame: Frame, depth: np.ndarray, scale: float) -> None:
+    """Refuse depth whose median is far outside a room's (a wrong depth scale or unit)."""
+    valid = depth[depth > 0]
+    if valid.size < 16:
+        return
+    median = float(np.median(valid))
+    low, high = PLAUSIBLE_DEPTH_M
+    if not low <= median <= high:
+        raise CaptureError(
+            f"{frame.depth_path}: median depth {median:.4g} m (frame {frame.name}, depth scale "
+            f"{scale:g} m per unit) is implausible for a room ({low:g} to {high:g} m); check the "
+            "depth unit")
+
+
 def depth_intrinsics(frame: Frame, size: tuple[int, int]) -> np.ndarray:
     """Intrinsics of the depth image of ``frame`` resized to ``size`` (w, h)."""
     K = frame.depth_K if frame.depth_K is not None else frame.K
@@ -60,6 +102,7 @@ def load_color_for_depth(frame: Frame, size: tuple[int, int]) -> np.ndarray:
     the two intrinsics are equal it is a plain resize.
     """
     bgr = read_image(frame.color_path, cv2.IMREAD_COLOR)
+    check_aspect(frame.color_path, bgr.shape[1::-1], frame.color_size, "colour image")
     if tuple(size) != bgr.shape[1::-1]:
         bgr = cv2.resize(bgr, tuple(size), interpolation=cv2.INTER_AREA)
     K_color = scale_intrinsics(frame.K, frame.color_size, size)

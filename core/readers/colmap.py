@@ -47,6 +47,7 @@ from .colmap_model import (
 from .common import (
     HALF_PIXEL,
     check_size,
+    contained,
     image_size,
     listing,
     natural_key,
@@ -164,7 +165,7 @@ def read(path: Path) -> Capture:
         if cam.id not in intrinsics:
             intrinsics[cam.id] = camera_intrinsics(cam, str(cameras_file))
         K, dist = intrinsics[cam.id]
-        color_path = images_dir / im.name
+        color_path = contained(images_dir, images_dir / im.name, str(images_file))
         if not color_path.is_file():
             raise CaptureError(f"{images_file}: image {im.name} is missing: {color_path}")
         size = (cam.width, cam.height)

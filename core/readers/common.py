@@ -6,8 +6,12 @@ camera axes, OpenCV pixel centres) with these helpers, once, when it reads.
 
 from __future__ import annotations
 
+import contextvars
 import json
+import os
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +40,8 @@ def read_json(path: Path) -> dict:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CaptureError(f"{path}: malformed JSON ({exc})") from None
+    except RecursionError:
+        raise CaptureError(f"{path}: malformed JSON (nested too deeply)") from None
     if not isinstance(data, dict):
         raise CaptureError(f"{path}: expected a JSON object at the top level")
     return data
@@ -134,10 +140,39 @@ def listing(names: list[str], most: int = 10) -> str:
     return ", ".join(names[:most]) + (" ..." if len(names) > most else "")
 
 
+_OUTSIDE_ALLOWED: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "airplanes_outside_paths_allowed", default=False)
+
+
+@contextmanager
+def outside_paths_allowed(allowed: bool) -> Iterator[None]:
+    """Within this block, files a capture names may lie outside its folder
+    (``--allow-outside-paths``)."""
+    token = _OUTSIDE_ALLOWED.set(bool(allowed))
+    try:
+        yield
+    finally:
+        _OUTSIDE_ALLOWED.reset(token)
+
+
+def contained(root: Path, path: Path, where: str) -> Path:
+    """``path`` when it lies inside ``root`` (by name: ``..`` and absolute paths that leave it
+    are refused, links the user made inside are followed), unless outside paths are allowed."""
+    if _OUTSIDE_ALLOWED.get():
+        return path
+    inside = os.path.normpath(os.path.abspath(path))
+    top = os.path.normpath(os.path.abspath(root))
+    if os.path.commonpath([inside, top]) != top:
+        raise CaptureError(f"{where}: {path} is outside the capture folder {root}; move it into "
+                           "the capture or pass --allow-outside-paths")
+    return path
+
+
 def resolve_file(base: Path, name: str, where: str, suffixes: tuple[str, ...] = ()) -> Path:
-    """``base / name`` (absolute names kept), trying ``suffixes`` when it has no extension."""
+    """``base / name`` (absolute names kept, both kept inside ``base``: :func:`contained`),
+    trying ``suffixes`` when it has no extension."""
     path = Path(name)
-    path = path if path.is_absolute() else base / path
+    path = contained(base, path if path.is_absolute() else base / path, where)
     if path.is_file():
         return path
     for suffix in suffixes if not path.suffix else ():

@@ -12,8 +12,9 @@ import re
 from pathlib import Path
 
 from ..capture import Capture, Frame, scale_intrinsics, validate_intrinsics, validate_pose
+from ..depth.sensor import check_aspect
 from ..errors import CaptureError
-from .common import image_size, read_matrix
+from .common import image_size, listing, read_matrix
 
 LOOKS_FOR = "frame-NNNNNN.color.jpg|png + frame-NNNNNN.pose.txt files and camera-intrinsics.txt"
 _COLOR = re.compile(r"^(frame-\d+)\.color\.(jpg|jpeg|png)$", re.IGNORECASE)
@@ -34,6 +35,8 @@ def read(path: Path) -> Capture:
     validate_intrinsics(K, color_size, str(path / "camera-intrinsics.txt"))
     first_depth = path / f"{colors[0][0]}.depth.png"
     depth_size = image_size(first_depth) if first_depth.is_file() else None
+    if depth_size is not None:  # depth shares K, scaled: stretched to another aspect it is wrong
+        check_aspect(first_depth, depth_size, color_size, "depth image")
     frames = []
     for name, color_path in colors:
         pose_path = path / f"{name}.pose.txt"
@@ -50,4 +53,16 @@ def read(path: Path) -> Capture:
             depth_K=scale_intrinsics(K, color_size, depth_size) if has_depth else None,
             depth_size=depth_size,
         ))
-    return Capture(root=path, format="7scenes", frames=frames, depth_scale=0.001)
+    return Capture(root=path, format="7scenes", frames=frames, depth_scale=0.001,
+                   metadata=_without_colour(path, {name for name, _ in colors}))
+
+
+def _without_colour(path: Path, names: set[str]) -> dict:
+    """Frames that have a pose but no colour image are left out: say so (report.json too)."""
+    lost = sorted(p.name[:-len(".pose.txt")] for p in path.glob("frame-*.pose.txt")
+                  if p.name[:-len(".pose.txt")] not in names)
+    if not lost:
+        return {}
+    return {"skipped_frames": lost, "warnings": [
+        f"skipped {len(lost)} frames that have a pose but no colour image "
+        f"(frame-NNNNNN.color.png|jpg): {listing(lost)}"]}

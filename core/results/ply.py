@@ -57,7 +57,9 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray |
 def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Read a PLY written by :func:`write_ply` (binary little-endian, triangle faces).
 
-    Returns ``(vertices (N, 3) float32, faces (M, 3) int32, attributes)``.
+    Returns ``(vertices (N, 3) float32, faces (M, 3) int32, attributes)``. Anything else (another
+    format, unknown types, a header that does not match the data, a truncated file) is a
+    ValueError naming the file and what is wrong.
     """
     path = Path(path)
     with open(path, "rb") as fh:
@@ -68,30 +70,65 @@ def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str,
     lines = data[:end].decode("ascii", errors="replace").splitlines()
     if "format binary_little_endian 1.0" not in lines:
         raise ValueError(f"{path}: only binary little-endian PLY is supported")
-    elements: list[tuple[str, int, list]] = []
-    for line in lines:
-        parts = line.split()
-        if parts[:1] == ["element"]:
-            elements.append((parts[1], int(parts[2]), []))
-        elif parts[:1] == ["property"] and elements:
-            elements[-1][2].append(parts[1:])
+    elements = _header_elements(path, lines)
     offset = end + len(b"end_header\n")
     vertices = np.zeros((0, 3), np.float32)
     faces = np.zeros((0, 3), np.int32)
     attributes: dict[str, np.ndarray] = {}
     for name, count, props in elements:
+        dt = _element_dtype(path, name, props)
+        if offset + dt.itemsize * count > len(data):
+            raise ValueError(f"{path}: truncated: the header promises {count} {name} records "
+                             f"({dt.itemsize * count} bytes) but the file ends before")
+        rec = np.frombuffer(data, dtype=dt, count=count, offset=offset)
         if props and props[0][0] == "list":
-            count_t, index_t = _PLY_TYPES[props[0][1]], _PLY_TYPES[props[0][2]]
-            dt = np.dtype([("n", "<" + count_t), ("idx", "<" + index_t, (3,))])
-            rec = np.frombuffer(data, dtype=dt, count=count, offset=offset)
             if count and np.any(rec["n"] != 3):
                 raise ValueError(f"{path}: only triangle faces are supported")
             faces = rec["idx"].astype(np.int32)
-        else:
-            dt = np.dtype([(p[1], "<" + _PLY_TYPES[p[0]]) for p in props])
-            rec = np.frombuffer(data, dtype=dt, count=count, offset=offset)
-            if name == "vertex":
-                vertices = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float32)
-                attributes = {k: rec[k].copy() for k in dt.names if k not in ("x", "y", "z")}
+        elif name == "vertex":
+            missing = [c for c in "xyz" if c not in dt.names]
+            if missing:
+                raise ValueError(f"{path}: vertex element lacks {', '.join(missing)}")
+            vertices = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float32)
+            attributes = {k: rec[k].copy() for k in dt.names if k not in ("x", "y", "z")}
         offset += dt.itemsize * count
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise ValueError(f"{path}: faces index vertices outside 0..{len(vertices) - 1}")
     return vertices, faces, attributes
+
+
+def _header_elements(path: Path, lines: list[str]) -> list[tuple[str, int, list]]:
+    elements: list[tuple[str, int, list]] = []
+    for line in lines:
+        parts = line.split()
+        if parts[:1] == ["element"]:
+            if len(parts) != 3 or not parts[2].isdigit():
+                raise ValueError(f"{path}: malformed header line {line!r}")
+            elements.append((parts[1], int(parts[2]), []))
+        elif parts[:1] == ["property"]:
+            if not elements or len(parts) < 3:
+                raise ValueError(f"{path}: malformed header line {line!r}")
+            elements[-1][2].append(parts[1:])
+    return elements
+
+
+def _ply_type(path: Path, name: str) -> str:
+    if name not in _PLY_TYPES:
+        raise ValueError(f"{path}: unknown PLY property type {name!r} (known: "
+                         f"{', '.join(sorted(set(_PLY_TYPES)))})")
+    return "<" + _PLY_TYPES[name]
+
+
+def _element_dtype(path: Path, name: str, props: list) -> np.dtype:
+    """The record dtype of one element: plain properties, or one triangle list."""
+    if props and props[0][0] == "list":
+        if len(props) != 1 or len(props[0]) != 4:
+            raise ValueError(f"{path}: element {name!r}: only one list property is supported")
+        count_t, index_t = _ply_type(path, props[0][1]), _ply_type(path, props[0][2])
+        return np.dtype([("n", count_t), ("idx", index_t, (3,))])
+    if any(p[0] == "list" or len(p) != 2 for p in props):
+        raise ValueError(f"{path}: element {name!r}: malformed property list")
+    names = [p[1] for p in props]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{path}: element {name!r}: a property is named twice")
+    return np.dtype([(p[1], _ply_type(path, p[0])) for p in props])

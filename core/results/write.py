@@ -47,7 +47,10 @@ def write_result(writer: ResultWriter, capture: Capture, keep: list[int],
         "config": config.to_dict(), "planar_mask_threshold": config.planar_mask_threshold(),
         "stage_seconds": dict(stage_seconds), "substage_seconds": substage_seconds,
         "total_seconds": sum(stage_seconds.values()), "counts": summary,
-        "device": device, "libraries": library_versions(), **(report_extra or {})})
+        "device": device, "libraries": library_versions(),
+        "warnings": list(capture.metadata.get("warnings", [])),
+        "skipped_frames": list(capture.metadata.get("skipped_frames", [])),
+        **(report_extra or {})})
     return summary
 
 
