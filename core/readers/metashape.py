@@ -24,11 +24,13 @@ in ``images/`` there. Conventions converted, from Metashape's manual (camera mod
   the pose is ``[R Rc | s R tc + t]``; without one the scale is arbitrary (``metric`` False);
 - pixel coordinates put the centre of the top-left pixel at (0.5, 0.5) and ``cx cy`` are offsets
   from the image centre: ``cx_opencv = w / 2 + cx - 0.5``; ``fx = f + b1``, ``fy = f``;
-- ``frame`` sensors use Brown's model with Metashape's P1 and P2 swapped relative to OpenCV's
-  (``p1_opencv = P2``, ``p2_opencv = P1``); ``fisheye`` sensors are the equidistant model with
-  K1..K4 = OpenCV's fisheye k1..k4. Distortion is undistorted into the cache. K4 on a frame
-  sensor, b2 (skew) with distortion, P on a fisheye, and spherical or cylindrical sensors are
-  refused, naming the parameter.
+- ``frame`` sensors use Metashape's own model (K1..K4, P1 and P2 in its order, skew b2), remapped
+  by :mod:`core.readers.metashape_lens` onto the same K without skew; ``fisheye`` sensors are the
+  equidistant model with K1..K4 = OpenCV's fisheye k1..k4 (onto a wider K). Images are
+  undistorted into the cache. P3/P4, P or b2 on a fisheye, and spherical or cylindrical sensors
+  are refused, naming the parameter;
+- PhotoScan 1.2 and older write ``fx fy`` and a principal point from the top-left corner instead
+  of ``f`` and offsets: both are read.
 
 A geographic (geocentric) reference puts cameras millions of metres from the origin: the poses
 are then moved by minus their mean position (``metadata["origin_offset"]``).
@@ -128,29 +130,31 @@ def _sensor(sensor: ET.Element, where: str):
             return default
         return float(_numbers(e, 1, f"{where} <{name}>")[0])
 
-    f = value("f", None)
     c = {k: value(k) for k in _COEFFS}
     w, h = size
-    fx = f + c["b1"]
-    K = np.array([[fx, c["b2"], w / 2 + value("cx") - 0.5], [0.0, f, h / 2 + value("cy") - 0.5],
-                  [0.0, 0.0, 1.0]])
-    K = validate_intrinsics(K, size, where)
+    if calib.find("f") is None and calib.find("fx") is not None:
+        # PhotoScan 1.2 and older: fx, fy and the principal point from the top-left corner.
+        fx, fy = value("fx", None), value("fy", None)
+        cx, cy = value("cx", None) - 0.5, value("cy", None) - 0.5
+        c["b2"] = value("skew")
+    else:
+        fy = value("f", None)
+        fx = fy + c["b1"]
+        cx, cy = w / 2 + value("cx") - 0.5, h / 2 + value("cy") - 0.5
+    K = validate_intrinsics(np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), size,
+                            where)
     for k in ("p3", "p4"):
         if c[k]:
             raise CaptureError(f"{where}: <{k}> = {c[k]} has no OpenCV equivalent")
     if kind == "fisheye":
-        if c["p1"] or c["p2"]:
-            raise CaptureError(f"{where}: tangential <p1>/<p2> on a fisheye sensor are not "
-                               "supported (OpenCV's fisheye model has none)")
+        for k in ("p1", "p2", "b2"):
+            if c[k]:
+                raise CaptureError(f"{where}: <{k}> = {c[k]} on a fisheye sensor is not supported "
+                                   "(OpenCV's fisheye model has no tangential terms or skew)")
         dist = Distortion("fisheye", (c["k1"], c["k2"], c["k3"], c["k4"]))
-    else:
-        if c["k4"]:
-            raise CaptureError(f"{where}: <k4> = {c['k4']} (an r^8 radial term) has no OpenCV "
-                               "equivalent; undistort the images in Metashape first")
-        dist = Distortion("opencv", (c["k1"], c["k2"], c["p2"], c["p1"], c["k3"]))
-    if not dist.is_identity and c["b2"]:
-        raise CaptureError(f"{where}: skew <b2> = {c['b2']} together with lens distortion is not "
-                           "supported; re-run Optimize Cameras without b2")
+    else:  # Metashape's own model (r^8 term, skew, its P1/P2 order): core.readers.metashape_lens
+        dist = Distortion("metashape", tuple(c[k] for k in ("b2", "k1", "k2", "k3", "k4", "p1",
+                                                            "p2")))
     return K, size, None if dist.is_identity else dist
 
 

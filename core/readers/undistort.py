@@ -10,7 +10,9 @@ beyond the fisheye's circle are black. Two lens models are supported, as OpenCV 
 
 - ``"opencv"``: Brown-Conrady, coefficients ``[k1, k2, p1, p2(, k3(, k4, k5, k6))]`` as in
   ``cv2.undistort`` (k4..k6 being the rational model's denominator);
-- ``"fisheye"``: ``cv2.fisheye``'s equidistant model, ``[k1, k2, k3, k4]``.
+- ``"fisheye"``: ``cv2.fisheye``'s equidistant model, ``[k1, k2, k3, k4]``;
+- ``"metashape"``: Metashape's frame model ``[b2, k1, k2, k3, k4, p1, p2]`` (r^8 term, skew,
+  its own P1/P2 order), remapped by :mod:`core.readers.metashape_lens`.
 
 Anything else is refused by the reader with the parameter named. Where the files live:
 :mod:`core.readers.cache`.
@@ -32,7 +34,7 @@ from .cache import derived_path, write_image
 
 @dataclass(frozen=True)
 class Distortion:
-    model: str  # "opencv" or "fisheye"
+    model: str  # "opencv", "fisheye" or "metashape"
     coefficients: tuple[float, ...]
 
     @property
@@ -81,6 +83,10 @@ def _maps(K: np.ndarray, size: tuple[int, int], dist: Distortion, new_K: np.ndar
     if dist.model == "fisheye":
         return cv2.fisheye.initUndistortRectifyMap(K, D.reshape(4, 1), np.eye(3), new_K, size,
                                                    cv2.CV_32FC1)
+    if dist.model == "metashape":  # skew is in the coefficients, so new_K is K itself
+        from .metashape_lens import metashape_maps
+
+        return metashape_maps(K, size, dist.coefficients)
     raise CaptureError(f"unsupported lens model {dist.model!r}")
 
 

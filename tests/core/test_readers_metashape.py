@@ -115,26 +115,32 @@ def test_metashape_without_transform_is_arbitrary_scale(tmp_path):
 
 def _metashape_project(Xc: np.ndarray, c: dict) -> np.ndarray:
     """A camera-space point to pixels, by the formulas of Metashape's manual (frame camera)."""
+    c = {"k3": 0.0, "k4": 0.0, "b2": 0.0, **c}
     x, y = Xc[0] / Xc[2], Xc[1] / Xc[2]
     r2 = x * x + y * y
-    radial = 1 + c["k1"] * r2 + c["k2"] * r2**2 + c["k3"] * r2**3
+    radial = 1 + c["k1"] * r2 + c["k2"] * r2**2 + c["k3"] * r2**3 + c["k4"] * r2**4
     xd = x * radial + c["p1"] * (r2 + 2 * x * x) + 2 * c["p2"] * x * y
     yd = y * radial + c["p2"] * (r2 + 2 * y * y) + 2 * c["p1"] * x * y
-    u = SIZE[0] * 0.5 + CX + xd * (F + B1)  # pixel corners: top-left pixel centre at 0.5
+    u = SIZE[0] * 0.5 + CX + xd * (F + B1) + yd * c["b2"]  # pixel corners: top-left centre 0.5
     v = SIZE[1] * 0.5 + CY + yd * F
     return np.array([u - 0.5, v - 0.5])  # to OpenCV pixel centres
 
 
-def test_metashape_distortion_with_its_own_p1_p2_order(tmp_path):
-    coeffs = {"k1": -0.25, "k2": 0.03, "k3": 0.0, "p1": 0.012, "p2": -0.008}
+@pytest.mark.parametrize("coeffs", [
+    {"k1": -0.25, "k2": 0.03, "k3": 0.0, "p1": 0.012, "p2": -0.008},
+    # The terms a real Metashape 2.0 drone calibration has (DJI M3M: b2, k4 and all), scaled up.
+    {"b2": -0.9, "k1": -0.0919, "k2": -0.0763, "k3": 0.1163, "k4": -0.0761, "p1": -0.0031,
+     "p2": 0.0012},
+])
+def test_metashape_distortion_with_its_own_model(tmp_path, coeffs):
     Xc = np.array([0.35, 0.25, 1.0])
     seen = _metashape_project(Xc, coeffs)
     pinhole = (K @ Xc)[:2] / Xc[2]
-    assert np.linalg.norm(seen - pinhole) > 4
-    # Taking P1, P2 in OpenCV's order would put the point more than a pixel elsewhere.
+    assert np.linalg.norm(seen - pinhole) > 2
+    # Taking P1, P2 in OpenCV's order (and no k4, no skew) puts the point elsewhere.
     D_unswapped = np.array([coeffs[k] for k in ("k1", "k2", "p1", "p2", "k3")])
     wrong = cv2.projectPoints(Xc[None], np.zeros(3), np.zeros(3), K, D_unswapped)[0].reshape(2)
-    assert np.linalg.norm(wrong - seen) > 1
+    assert np.linalg.norm(wrong - seen) > 0.5
     root = tmp_path / "d"
     path = write_xml(root, coeffs, images=False)
     u, v = np.meshgrid(np.arange(SIZE[0]), np.arange(SIZE[1]))
@@ -150,7 +156,7 @@ def test_metashape_distortion_with_its_own_p1_p2_order(tmp_path):
     vv, uu = np.mgrid[v0 - 8:v0 + 9, u0 - 8:u0 + 9]
     centre = np.array([(win * uu).sum(), (win * vv).sum()]) / win.sum()
     assert np.linalg.norm(centre - pinhole) < 0.3
-    assert "undistorted" in cap.metadata
+    assert "undistorted" in cap.metadata and np.array_equal(cap.frames[0].K, K)  # no skew left
 
 
 def test_metashape_fisheye_sensor_is_read(tmp_path):
@@ -162,9 +168,9 @@ def test_metashape_fisheye_sensor_is_read(tmp_path):
 
 
 @pytest.mark.parametrize("coeffs, kind, match", [
-    ({"k4": 0.01}, "frame", "<k4>"),
-    ({"p1": 0.01}, "fisheye", "tangential"),
-    ({"k1": 0.1, "b2": 0.3}, "frame", "skew <b2>"),
+    ({"p3": 0.01}, "frame", "<p3>"),
+    ({"p1": 0.01}, "fisheye", "<p1> = 0.01 on a fisheye"),
+    ({"b2": 0.3}, "fisheye", "<b2> = 0.3 on a fisheye"),
     ({}, "spherical", "spherical sensors are not supported"),
 ])
 def test_metashape_refuses_what_opencv_cannot_undistort(tmp_path, coeffs, kind, match):
@@ -201,3 +207,14 @@ def test_metashape_unused_uncalibrated_sensor_is_no_error(tmp_path):
                                              'sensor_id="1" component_id="0" label="IMG_0001"'))
     with pytest.raises(CaptureError, match=r"cameras.xml \(sensor 1\): no <calibration>"):
         read_capture(path)
+
+
+def test_photoscan_1_2_fx_fy_and_corner_principal_point(tmp_path):
+    path = write_xml(tmp_path / "old")
+    text = path.read_text()
+    adjusted = text.split('class="adjusted">')[1].split("</calibration>")[0]
+    old_style = (f'<resolution width="{SIZE[0]}" height="{SIZE[1]}"/><fx>301.0</fx><fy>300.5</fy>'
+                 "<cx>170.25</cx><cy>118.5</cy><skew>0</skew><k1>0</k1>")
+    path.write_text(text.replace(adjusted, old_style))
+    K_old = np.array([[301.0, 0, 169.75], [0, 300.5, 118.0], [0, 0, 1.0]])
+    check_round_trip(read_capture(path), WORLD, K_old)
