@@ -117,6 +117,10 @@ def _camera(desc: ET.Element, size: tuple[int, int], where: str):
     if coeffs is None:
         return K, None
     k1, k2, k3, k4, t1, t2 = coeffs
+    model = (desc.get(XCR + "DistortionModel") or "brown3").lower()
+    if not model.startswith("brown") and model not in ("none", "perspective") and any(coeffs):
+        raise CaptureError(f"{where}: xcr:DistortionModel '{model}' is not supported (the brown "
+                           "models are)")
     if k4 or t1 or t2:
         raise CaptureError(f"{where}: distortion k4/t1/t2 ({k4}, {t1}, {t2}) are not supported "
                            "(their convention is not documented); export undistorted images "

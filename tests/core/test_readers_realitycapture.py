@@ -78,6 +78,11 @@ def test_realitycapture_malformed_files_name_the_file(tmp_path):
     root = write_rc(tmp_path / "photos", (0, 0, 0, 0, 0.001, 0))
     with pytest.raises(CaptureError, match=r"DSC00000.xmp: distortion k4/t1/t2"):
         read_capture(root)
+    root = write_rc(tmp_path / "p3", (-0.1, 0, 0, 0, 0, 0))
+    for xmp in root.glob("*.xmp"):
+        xmp.write_text(xmp.read_text().replace('"brown3"', '"division"'))
+    with pytest.raises(CaptureError, match="DistortionModel 'division' is not supported"):
+        read_capture(root)
     root = write_rc(tmp_path / "p2")
     text = (root / "DSC00001.xmp").read_text()
     (root / "DSC00001.xmp").write_text(text.replace(f'xcr:FocalLength35mm="{F35}"', ""))
