@@ -172,6 +172,19 @@ class ReconstructionConfig:
     merge_embedding_distance: float = option(
         0.2, "planes whose median embeddings are closer than this are merged", group="grouping",
         min=0.0, max=10.0)
+    join_max_gap: float = option(
+        0.0, "coplanar parts of a plane up to this far apart are joined when no keyframe saw "
+             "their gap empty (an occluder hid it; 0: off)", group="grouping", unit="m",
+        min=0.0, max=100.0, soft_max=10.0)
+    join_offset: float = option(
+        0.05, "occlusion join: each part's centre within this of the other part's plane",
+        group="grouping", unit="m", min=0.0, max=1.0)
+    join_embedding_distance: float = option(
+        0.5, "occlusion join, AirPlanes: the parts' median embeddings closer than this",
+        group="grouping", min=0.0, max=10.0)
+    join_seen_fraction: float = option(
+        0.1, "occlusion join: parts stay apart when more than this share of the points of their "
+             "gap was seen empty by some keyframe", group="grouping", min=0.0, max=1.0)
     # Online mode (docs/METHOD.md, Online).
     online: bool = option(False, "incremental: keyframes in order, planes by mean-shift, a "
                                  "partial result every --online-every keyframes (method "
@@ -249,6 +262,16 @@ class ReconstructionConfig:
         return GroupingParams(seed=self.seed, embedding_radius=self.embedding_radius,
                               embedding_normal_threshold=self.embedding_normal_threshold,
                               merge_embedding_distance=self.merge_embedding_distance)
+
+    def join_params(self):
+        """Occlusion-aware joining of coplanar parts (core/planes/occlusion.py); None when off."""
+        if self.join_max_gap <= 0:
+            return None
+        from .planes.occlusion import JoinParams
+
+        return JoinParams(max_gap=self.join_max_gap, offset=self.join_offset,
+                          embedding_distance=self.join_embedding_distance,
+                          max_seen_fraction=self.join_seen_fraction)
 
     def mlp_params(self, device: str = "cpu"):
         """The per-scene MLP with the offline schedule."""

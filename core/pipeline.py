@@ -70,7 +70,8 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         labels = group_planes(mesh.vertices, mesh.normals, mesh.edges,
                               method="geometry" if embeddings is None else "embedding",
                               embeddings=embeddings, params=config.grouping_params(),
-                              progress=progress.update, device=device)
+                              progress=progress.update, device=device,
+                              views=frames, join=config.join_params())
 
         progress.stage("planarize", "planarizing")
         planar = planarize(mesh.vertices, mesh.faces, mesh.normals, labels)

@@ -94,7 +94,6 @@ def estimate_memory(capture: Path, config: ReconstructionConfig) -> int:
     depth (and cue) images at the working size, and the dense TSDF volume over the cameras'
     reach (core/fusion/tsdf.py's estimate). A capture that cannot be read gets the base alone:
     its worker will fail early and say why."""
-    from ..depth.keyframes import depth_source
     from ..imageio import fit_width, working_size
     from ..keyframes import select_keyframes
     from ..readers import read_capture
@@ -103,9 +102,10 @@ def estimate_memory(capture: Path, config: ReconstructionConfig) -> int:
         cap = read_capture(capture).scaled(config.scale)
         keep = select_keyframes(cap.poses(), config.keyframe_translation,
                                 config.keyframe_rotation, config.max_keyframes)
-        mvs = depth_source(cap, config.depth) == "mvs"
     except (AirPlanesError, OSError, ValueError):
         return WORKER_BASE_BYTES
+    # As core.depth.keyframes.depth_source decides (that module imports torch).
+    mvs = config.depth == "mvs" or (config.depth == "auto" and not cap.has_depth)
     frame = cap.frames[0]
     w, h = fit_width(frame.color_size, config.mvs_width) if mvs else working_size(
         frame, config.max_width)

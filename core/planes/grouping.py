@@ -554,7 +554,8 @@ def relabel_compact(labels) -> np.ndarray:
 
 def group_planes(points, normals, edges, method: str = "geometry", embeddings=None,
                  params: GroupingParams | None = None,
-                 progress: ProgressCallback | None = None, device=None) -> np.ndarray:
+                 progress: ProgressCallback | None = None, device=None,
+                 views=None, join=None) -> np.ndarray:
     """Group mesh vertices into planes: labels (V,) int64, 0..P-1 by size (largest first), -1 none.
 
     ``points`` (V,3), ``normals`` (V,3) unit vertex normals, ``edges`` (E,2) mesh edges, and for
@@ -562,6 +563,9 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     RANSAC -> merge -> connected components -> propagation (embedding method; geometry only if
     ``params.propagate_geometry``) -> planes under ``min_plane_vertices`` dropped -> compact ids.
     ``progress(fraction, message)`` is told how far it is; ``device`` runs RANSAC (default CPU).
+    With keyframe ``views`` (depths, Ks, poses) and ``join`` (a
+    :class:`~core.planes.occlusion.JoinParams`), coplanar parts whose gap no keyframe saw empty
+    are joined right after the components split (core/planes/occlusion.py).
     """
     params = params or GroupingParams()
     if method not in METHODS:
@@ -587,6 +591,11 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     labels = merge_planes(labels, pts, nrm, emb, method, params)
     report(0.9, "splitting connected components")
     labels = split_connected_components(labels, edges)
+    if views is not None and join is not None:
+        from .occlusion import join_occluded_parts
+
+        report(0.92, "joining parts an occluder separates")
+        labels = join_occluded_parts(labels, pts, nrm, views, emb, join, params.seed)
     if method == "embedding":
         report(0.94, "propagating labels")
         labels = propagate_labels(labels, edges, emb, params.propagation_rounds)

@@ -71,6 +71,7 @@ def test_a_corrupt_capture_fails_alone_and_a_rerun_skips_the_rest(repo_root, cap
     assert not is_complete(out / "a", captures["b"], config)
 
 
+@pytest.mark.slow
 def test_interrupted_batch_then_rerun_redoes_only_the_unfinished(repo_root, captures, tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "core", "batch", str(captures["a"]),
@@ -157,8 +158,17 @@ def test_memory_estimate(captures):
         assert estimate_memory(captures["a"], ReconstructionConfig(method="geometry",
                                                                    **finer)) > small
     assert estimate_memory(captures["a"] / "nowhere", config) == WORKER_BASE_BYTES
+    # The batch process itself stays light: planning imports no torch.
+    probe = subprocess.run([sys.executable, "-c", (
+        "import sys; from pathlib import Path; import core.cli.batch; "
+        "from core.batch.plan import estimate_memory; from core.config import "
+        "ReconstructionConfig as C; estimate_memory(Path(sys.argv[1]), C()); "
+        "assert 'torch' not in sys.modules"), str(captures["a"])],
+        capture_output=True, text=True, timeout=120)
+    assert probe.returncode == 0, probe.stderr
 
 
+@pytest.mark.slow
 def test_ray_tasks_on_a_local_ray(repo_root, captures, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "out"
@@ -183,6 +193,7 @@ ray.shutdown()
 """
 
 
+@pytest.mark.slow
 def test_same_command_joins_an_existing_ray_cluster(repo_root, captures, tmp_path):
     """``--ray ADDRESS``: a cluster another process runs; the core package is shipped to it."""
     pytest.importorskip("ray")
