@@ -2,9 +2,11 @@
 
 Tools write paths in their own ways: Windows separators (``images\\0001.jpg``, as instant-ngp's
 own sample data has), ``./`` prefixes, names without an extension, upper-case extensions
-(``IMG_0001.JPG``). :func:`resolve_capture_path` accepts all of these and refuses a relative path
-that climbs out of the capture folder (``..``), so a capture file cannot make a reader open files
-elsewhere. Every error names ``where`` (the capture file, and the frame).
+(``IMG_0001.JPG``). :func:`resolve_capture_path` accepts all of these and, through
+:func:`core.readers.common.contained`, refuses a path that leads out of the capture folder
+(``..``, absolute paths elsewhere) unless ``--allow-outside-paths`` is given, so a capture file
+cannot make a reader open files elsewhere. Every error names ``where`` (the capture file, and
+the frame).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path, PurePosixPath, PureWindowsPath
 
 from ..errors import CaptureError
+from .common import contained
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 _KNOWN_SUFFIXES = IMAGE_SUFFIXES + (".tif", ".tiff", ".exr", ".npy", ".depth", ".conf")
@@ -65,10 +68,8 @@ def resolve_capture_path(root: Path, value: object, where: str,
                            "with paths relative to its folder")
     absolute = Path(value).is_absolute()
     rel = [p for p in parts if p not in (".", "")]
-    if not absolute and ".." in rel:
-        raise CaptureError(f"{where}: '{value}' leads out of the capture folder {root}")
     path = Path(*rel) if rel else Path(".")
-    path = path if absolute else Path(root) / path
+    path = contained(Path(root), path if absolute else Path(root) / path, where)
     has_suffix = path.suffix.lower() in _KNOWN_SUFFIXES  # "frame.0001" has none
     found = _with_suffix(path, () if has_suffix else suffixes)
     if found is None:

@@ -6,6 +6,7 @@ import pytest
 
 from core.errors import CaptureError
 from core.readers.capture_paths import IMAGE_SUFFIXES, resolve_capture_path
+from core.readers.common import outside_paths_allowed
 
 
 @pytest.fixture()
@@ -32,8 +33,13 @@ def test_paths_as_tools_write_them(root, value, expected):
 def test_bad_paths_name_the_file(root):
     with pytest.raises(CaptureError, match=r"x.json \(frame 3\): missing file .*0009"):
         resolve_capture_path(root, "images/0009", "x.json (frame 3)", IMAGE_SUFFIXES)
-    with pytest.raises(CaptureError, match="leads out of the capture folder"):
+    with pytest.raises(CaptureError, match="outside the capture folder"):
         resolve_capture_path(root / "images", "..\\..\\etc\\passwd", "x.json")
+    with pytest.raises(CaptureError, match="outside the capture folder"):
+        resolve_capture_path(root / "images", str(root / "elsewhere.jpg"), "x.json")  # absolute
+    with outside_paths_allowed(True):  # --allow-outside-paths
+        assert resolve_capture_path(root / "images", "../images/0001.jpg", "x.json") == \
+            root / "images" / ".." / "images" / "0001.jpg"
     with pytest.raises(CaptureError, match="absolute Windows path"):
         resolve_capture_path(root, "C:\\Users\\me\\0001.jpg", "x.json")
     with pytest.raises(CaptureError, match="expected a file name"):
