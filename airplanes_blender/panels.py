@@ -49,6 +49,11 @@ class VIEW3D_PT_airplanes(bpy.types.Panel):
             row.prop(settings, "online_every", text="Every")
         box.prop(settings, "voxel_size")
         box.prop(settings, "max_depth")
+        row = box.row(align=True)
+        row.prop(settings, "texture")
+        sub = row.row(align=True)
+        sub.enabled = settings.texture
+        sub.prop(settings, "texel", text="")
         sub = box.column(align=True)
         sub.prop(settings, "max_keyframes")
         sub.prop(settings, "keyframe_translation")

@@ -39,6 +39,7 @@ from .plane_objects import (
     world_plane,
     world_vertices,
 )
+from .plane_texture import refresh_uvs
 
 _CDT_NGONS_NO_HOLES = 5
 _CDT_EPSILON = 1e-6  # metres: CDT merges vertices closer than this
@@ -147,6 +148,7 @@ def simplify_planes(objects: list[bpy.types.Object], tolerance: float = 0.02) ->
                             tolerance) for o in objects]
     for obj, mine in zip(objects, polys):
         store_plane(obj, *polygons_to_mesh(mine), *plane_of(obj))
+        refresh_uvs(obj)
         obj[CLEAN] = True
     return len(objects)
 
@@ -196,5 +198,6 @@ def close_plane_gaps(objects: list[bpy.types.Object], max_gap: float = 0.15,
     for k, obj in enumerate(objects):
         mine = [_to_capture(obj, closed[i]) for i in np.flatnonzero(owner == k)]
         store_plane(obj, *polygons_to_mesh(mine), *plane_of(obj))
+        refresh_uvs(obj)
         obj[CLEAN] = True
     return len(objects)

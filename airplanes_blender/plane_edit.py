@@ -28,6 +28,7 @@ from .plane_objects import (
     transform_points,
     world_plane,
 )
+from .plane_texture import keep_merged_textures, material_indices, refresh_uvs
 
 
 class PlaneEditError(ValueError):
@@ -63,6 +64,7 @@ def merge_planes(objects: list[bpy.types.Object]) -> bpy.types.Object:
     normal, offset = _fit(points, plane_of(target)[0], f"merging into '{target.name}'")
     store_plane(target, project_onto_plane(points, normal, offset), np.concatenate(sizes),
                 np.concatenate(loops), normal, offset)
+    keep_merged_textures(target, objects, [len(s) for s in sizes])
     target[CLEAN] = False  # clean parts side by side: trace the union's outline again
     for obj in objects[1:]:
         remove_plane_object(obj)
@@ -78,7 +80,9 @@ def refit_planes(objects: list[bpy.types.Object], project: bool = True) -> None:
     for obj, pts, (normal, offset) in zip(objects, points, fits):
         if project:
             pts = project_onto_plane(pts, normal, offset)
+        index = material_indices(obj)
         store_plane(obj, pts, *polygons(obj.data), normal, offset)
+        refresh_uvs(obj, index)
 
 
 def snap_vertices(obj: bpy.types.Object, selected: np.ndarray) -> int:

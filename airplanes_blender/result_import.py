@@ -18,6 +18,7 @@ from mathutils import Matrix
 
 from ..core.planes.kinds import kind_name
 from .compat import set_base_color
+from .plane_texture import TextureError, has_textures, read_charts, texture_planes
 from .result_data import PlaneRecord, ResultData, ResultError, read_result
 
 __all__ = ["ImportedPlanes", "ResultError", "build_planes", "import_result", "plane_name"]
@@ -170,11 +171,12 @@ def capture_frame(data: ResultData, collection: bpy.types.Collection, created: l
     return frame
 
 
-def build_planes(data: ResultData, scene: bpy.types.Scene, one_mesh: bool = False
-                 ) -> ImportedPlanes:
+def build_planes(data: ResultData, scene: bpy.types.Scene, one_mesh: bool = False,
+                 charts: dict | None = None, pack: bool = False) -> ImportedPlanes:
     """Create the collection and objects for ``data`` in ``scene``: one object per plane, or
-    with ``one_mesh`` a single object with a material slot per plane. On failure create
-    nothing."""
+    with ``one_mesh`` a single object with a material slot per plane; with ``charts``
+    (plane_texture.read_charts) photo-textured, the images packed with ``pack``. On failure
+    create nothing."""
     created: list = []
     try:
         collection = bpy.data.collections.new(data.capture_name)
@@ -185,6 +187,8 @@ def build_planes(data: ResultData, scene: bpy.types.Scene, one_mesh: bool = Fals
         frame = capture_frame(data, collection, created)
         objects = ([_new_single_mesh_object(data, created)] if one_mesh
                    else [new_plane_object(p, created) for p in data.planes])  # not per vertex
+        if charts:
+            texture_planes(objects, data.planes, charts, one_mesh, pack, created)
         for obj in objects:
             collection.objects.link(obj)
             obj.parent = frame
@@ -196,13 +200,22 @@ def build_planes(data: ResultData, scene: bpy.types.Scene, one_mesh: bool = Fals
 
 
 def import_result(directory: str | os.PathLike, scene: bpy.types.Scene | None = None,
-                  one_mesh: bool = False) -> ImportedPlanes:
+                  one_mesh: bool = False, texture: bool | None = None,
+                  pack: bool = False) -> ImportedPlanes:
     """Read the result folder ``directory`` and build its planes in ``scene`` (one object per
-    plane, or with ``one_mesh`` one mesh with a material slot per plane).
+    plane, or with ``one_mesh`` one mesh with a material slot per plane). ``texture``: photo
+    textures (True: required, None: when the folder has them); ``pack``: images into the .blend.
 
-    Raises :class:`ResultError` for a malformed folder; the scene is then unchanged.
+    Raises :class:`ResultError` for a malformed folder or missing textures; the scene is then
+    unchanged.
     """
     data = read_result(directory)
     if not data.planes:
         raise ResultError(f"{directory}: the result has no planes")
-    return build_planes(data, scene or bpy.context.scene, one_mesh)
+    charts = None
+    if texture or (texture is None and has_textures(str(directory))):
+        try:
+            charts = read_charts(str(directory))
+        except TextureError as exc:
+            raise ResultError(str(exc)) from None
+    return build_planes(data, scene or bpy.context.scene, one_mesh, charts, pack)

@@ -21,6 +21,13 @@ class AIRPLANES_OT_import_result(bpy.types.Operator):
         name="One Mesh", default=False,
         description=("One mesh with a material slot per plane instead of one object per plane "
                      "(default: the scene's AirPlanes setting)"))
+    texture: bpy.props.BoolProperty(
+        name="Photo Texture", default=False,
+        description=("Give each plane its photo texture (textures.json and the PNGs of the "
+                     "result folder); default: when the folder has them"))
+    pack_images: bpy.props.BoolProperty(
+        name="Pack Images", default=False,
+        description="Pack the photo textures into the .blend file")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         if not self.directory:
@@ -29,8 +36,9 @@ class AIRPLANES_OT_import_result(bpy.types.Operator):
         if not self.properties.is_property_set("one_mesh"):
             self.one_mesh = context.scene.airplanes.one_mesh
         try:
+            texture = self.texture if self.properties.is_property_set("texture") else None
             imported = import_result(bpy.path.abspath(self.directory), context.scene,
-                                     self.one_mesh)
+                                     self.one_mesh, texture, self.pack_images)
         except ResultError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -40,6 +40,7 @@ class BakeParams:
     border: float = 0.08  # fraction of the image width over which weights fade at its border
     exposure: bool = True  # per-view colour gains
     exposure_stride: int = 4  # texel spacing of the grid the gains are fitted on
+    exposure_iterations: int = 3
     max_gain: float = 1.5
 
 
@@ -102,23 +103,28 @@ def exposure_gains(charts: list[Chart], views: TextureViews, params: BakeParams)
         grid[::s, ::s] = True
         masks.append(c.region & grid)
     texels = _texels(charts, masks)
-    ones = np.ones((len(views), 3), np.float32)
-    sums, weights = _accumulate(texels, views, params, ones, None)
-    consensus = sums / np.maximum(weights, 1e-12)[:, None]
-    num = np.zeros((len(views), 3))
-    den = np.zeros((len(views), 3))
-    for v in range(len(views)):
-        hit = _sample(texels, views, v, params)
-        if hit is None:
-            continue
-        idx, w, rgb = hit
-        num[v] += (w[:, None] * rgb * consensus[idx]).sum(0)
-        den[v] += (w[:, None] * rgb * rgb).sum(0)
-    gains = np.where(den > 0, num / np.maximum(den, 1e-12), 1.0)
-    gains = np.clip(gains, 1 / params.max_gain, params.max_gain)
-    seen = den[:, 0] > 0
-    if seen.any():
-        gains /= np.exp(np.log(gains[seen]).mean(0))
+    gains = np.ones((len(views), 3))
+    hits = [_sample(texels, views, v, params) for v in range(len(views))]
+    for _ in range(params.exposure_iterations):  # consensus and gains, alternately
+        sums = np.zeros((len(texels.chart), 3))
+        weights = np.zeros(len(texels.chart))
+        for v, hit in enumerate(hits):
+            if hit is not None:
+                sums[hit[0]] += hit[1][:, None] * gains[v] * hit[2]
+                weights[hit[0]] += hit[1]
+        consensus = sums / np.maximum(weights, 1e-12)[:, None]
+        num = np.zeros((len(views), 3))
+        den = np.zeros((len(views), 3))
+        for v, hit in enumerate(hits):
+            if hit is not None:
+                idx, w, rgb = hit
+                num[v] = (w[:, None] * rgb * consensus[idx]).sum(0)
+                den[v] = (w[:, None] * rgb * rgb).sum(0)
+        gains = np.where(den > 0, num / np.maximum(den, 1e-12), 1.0)
+        gains = np.clip(gains, 1 / params.max_gain, params.max_gain)
+        seen = den[:, 0] > 0
+        if seen.any():
+            gains /= np.exp(np.log(gains[seen]).mean(0))
     return gains.astype(np.float32)
 
 
@@ -231,9 +237,10 @@ def _sample(texels: _Texels, views: TextureViews, v: int, params: BakeParams):
     if len(keep) == 0:
         return None
     zk = z[keep]
-    observed = depth.ravel()[vd[keep] * wd + ud[keep]]
+    pixel = vd[keep] * wd + ud[keep]
+    observed = depth.ravel()[pixel]
     tol = np.maximum(np.float32(params.depth_tolerance), params.depth_tolerance_rel * zk)
-    agree = (observed > 0) & (np.abs(observed - zk) <= tol)
+    agree = (observed > 0) & (np.abs(observed - zk) <= tol) & ~views.edges[v].ravel()[pixel]
     keep, zk = keep[agree], zk[agree]
     if len(keep) == 0:
         return None

@@ -25,6 +25,11 @@ class TextureViews:
     poses: np.ndarray  # (N, 4, 4)
     names: list[str]
     sharpness: np.ndarray  # (N,) relative to the median view, clipped to 0.25..2
+    edges: np.ndarray | None = None  # (N, H, W) bool: depth discontinuities (see depth_edges)
+
+    def __post_init__(self) -> None:
+        if self.edges is None:
+            self.edges = depth_edges(self.depths)
 
     @property
     def far(self) -> np.ndarray:
@@ -39,7 +44,7 @@ class TextureViews:
         return TextureViews([self.colors[i] for i in keep], self.color_Ks[keep],
                             self.depths[keep], self.depth_Ks[keep], self.poses[keep],
                             [self.names[i] for i in keep], relative_sharpness(
-                                [self.colors[i] for i in keep]))
+                                [self.colors[i] for i in keep]), self.edges[keep])
 
 
 def load_views(keyframes: Capture, frames, max_width: int, budget_bytes: int) -> TextureViews:
@@ -71,6 +76,19 @@ def load_views(keyframes: Capture, frames, max_width: int, budget_bytes: int) ->
     return TextureViews(colors, np.stack(color_Ks), frames.depths,
                         np.asarray(frames.Ks, np.float64), np.asarray(frames.poses, np.float64),
                         list(frames.names), relative_sharpness(colors))
+
+
+def depth_edges(depths: np.ndarray, tolerance: float = 0.05, relative: float = 0.03
+                ) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood spans more depth than the texel test allows (or touches
+    invalid depth): a colour sampled there mixes the occluder's and the occluded surface's."""
+    kernel = np.ones((3, 3), np.uint8)
+    out = np.empty(depths.shape, bool)
+    for i, d in enumerate(depths):
+        hi = cv2.dilate(d, kernel)
+        lo = cv2.erode(np.where(d > 0, d, np.float32(1e6)).astype(np.float32), kernel)
+        out[i] = (hi - lo) > np.maximum(tolerance, relative * hi)
+    return out
 
 
 def relative_sharpness(colors: list[np.ndarray]) -> np.ndarray:

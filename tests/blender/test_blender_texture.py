@@ -1,0 +1,147 @@
+"""Photo textures in Blender (real bpy, the installed extension): Import Result with
+``texture=True`` on a result the worker textured, UVs that follow the plane's chart through
+Simplify Planes, Close Gaps, Refit and Merge, packing, and a glTF round trip."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.box_room import write_box_room_capture
+from tests.core.test_texture import repaint, worker
+
+bpy = pytest.importorskip("bpy")
+
+
+@pytest.fixture(scope="module")
+def textured_result(repo_root, tmp_path_factory):
+    root = write_box_room_capture(tmp_path_factory.mktemp("painted") / "capture", n_frames=16)
+    repaint(root)
+    out = tmp_path_factory.mktemp("textured") / "result"
+    proc, lines = worker(repo_root, "reconstruct", root, "--out", out, "--method", "geometry",
+                         "--texture", "--texel", "0.02")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out
+
+
+def _planes():
+    return sorted((o for o in bpy.context.scene.objects if "plane_id" in o),
+                  key=lambda o: o["plane_id"])
+
+
+def _uvs(obj) -> np.ndarray:
+    layer = obj.data.uv_layers["AirPlanes UV"]
+    uv = np.empty(2 * len(layer.data), np.float32)
+    layer.data.foreach_get("uv", uv)
+    return uv.reshape(-1, 2)
+
+
+def _expected_uvs(obj, ext) -> np.ndarray:
+    """The UVs the object's chart gives its vertices (capture frame), per face corner."""
+    plane_objects = ext("airplanes_blender.plane_objects")
+    files = ext("core.texture.files")
+    chart = obj["airplanes_texture"].to_dict()
+    corners = np.empty(len(obj.data.loops), np.int32)
+    obj.data.loops.foreach_get("vertex_index", corners)
+    return files.plane_uv(chart, plane_objects.capture_vertices(obj)[corners])
+
+
+def _select(objects) -> None:
+    bpy.ops.object.select_all(action="DESELECT")
+    for obj in objects:
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = objects[0]
+
+
+def test_import_gives_every_plane_its_uvs_and_image(textured_result, ext):
+    doc = json.loads((textured_result / "textures.json").read_text())
+    assert bpy.ops.airplanes.import_result(directory=str(textured_result),
+                                           texture=True) == {"FINISHED"}
+    planes = _planes()
+    assert len(planes) == len(doc["planes"]) >= 6
+    for obj in planes:
+        uv = _uvs(obj)
+        assert uv.min() > 0 and uv.max() < 1
+        np.testing.assert_allclose(uv, _expected_uvs(obj, ext), atol=1e-5)
+        tree = obj.data.materials[0].node_tree
+        node = tree.nodes["AirPlanes Photo Texture"]
+        assert node.image is not None and node.image.size[0] == obj["airplanes_texture"][
+            "size"][0]
+        bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+        assert bsdf.inputs["Base Color"].links[0].from_node == node
+        assert obj.color[:3] != (1.0, 1.0, 1.0)  # the flat colour stays for Solid view
+        assert tuple(obj.data.materials[0].diffuse_color) == tuple(obj.color)
+
+
+def test_uvs_follow_simplify_close_gaps_refit_and_merge(textured_result, ext):
+    assert bpy.ops.airplanes.import_result(directory=str(textured_result)) == {"FINISHED"}
+    planes = _planes()  # textures by default where the folder has them
+    _select(planes)
+    assert bpy.ops.airplanes.simplify_planes() == {"FINISHED"}
+    assert bpy.ops.airplanes.close_gaps() == {"FINISHED"}
+    for obj in _planes():
+        np.testing.assert_allclose(_uvs(obj), _expected_uvs(obj, ext), atol=1e-5)
+    walls = [o for o in _planes() if o["kind"] == "wall"][:2]
+    _select(walls[:1])
+    assert bpy.ops.airplanes.refit_plane() == {"FINISHED"}
+    np.testing.assert_allclose(_uvs(walls[0]), _expected_uvs(walls[0], ext), atol=1e-4)
+    floor = next(o for o in _planes() if o["kind"] == "floor")
+    wall = walls[0]
+    wall_faces = len(wall.data.polygons)
+    _select([floor, wall])
+    assert bpy.ops.airplanes.merge_planes() == {"FINISHED"}
+    merged = next(o for o in _planes() if o.name.startswith("Floor"))
+    slots = [m.name for m in merged.data.materials]
+    assert len(slots) == 2  # the floor's image and the wall's
+    index = np.empty(len(merged.data.polygons), np.int32)
+    merged.data.polygons.foreach_get("material_index", index)
+    assert (index == 1).sum() == wall_faces
+
+
+def test_pack_images_and_gltf_round_trip(textured_result, tmp_path):
+    assert bpy.ops.airplanes.import_result(directory=str(textured_result), texture=True,
+                                           pack_images=True) == {"FINISHED"}
+    planes = _planes()
+    images = {o.data.materials[0].node_tree.nodes["AirPlanes Photo Texture"].image
+              for o in planes}
+    assert images and all(im.packed_file is not None for im in images)
+    glb = tmp_path / "room.glb"
+    _select(planes)
+    assert bpy.ops.export_scene.gltf(filepath=str(glb), export_format="GLB",
+                                     use_selection=True) == {"FINISHED"}
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert bpy.ops.import_scene.gltf(filepath=str(glb)) == {"FINISHED"}
+    meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    assert len(meshes) == len(planes)
+    for obj in meshes:
+        assert len(obj.data.uv_layers) == 1
+        tree = obj.data.materials[0].node_tree
+        bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+        src = bsdf.inputs["Base Color"].links[0].from_node
+        assert src.type == "TEX_IMAGE" and src.image is not None and src.image.size[0] > 1
+
+
+def test_texture_on_an_untextured_result_is_refused(textured_result, tmp_path):
+    import shutil
+
+    plain = tmp_path / "plain"
+    shutil.copytree(textured_result, plain)
+    (plain / "textures.json").unlink()
+    with pytest.raises(RuntimeError, match="textures.json"):
+        bpy.ops.airplanes.import_result(directory=str(plain), texture=True)
+    assert not _planes() and not bpy.data.images
+    assert bpy.ops.airplanes.import_result(directory=str(plain)) == {"FINISHED"}  # untextured
+    assert all("AirPlanes UV" not in o.data.uv_layers for o in _planes())
+
+
+def test_moved_image_is_named_and_nothing_is_imported(textured_result, tmp_path):
+    import shutil
+
+    moved = tmp_path / "moved"
+    shutil.copytree(textured_result, moved)
+    (moved / "texture_001.png").unlink()
+    with pytest.raises(RuntimeError, match="texture_001.png"):
+        bpy.ops.airplanes.import_result(directory=str(moved))
+    assert not _planes() and not bpy.data.images
