@@ -56,7 +56,7 @@ def _load(sk, config: ReconstructionConfig, n: int):
             "needs depth")
     size = working_size(frame, config.max_width)
     try:
-        depth = load_depth(sk.capture, frame, size)
+        depth = load_depth(sk.capture, frame, size, config.min_depth_confidence)
         color = load_color_for_depth(frame, size)
     except CaptureError as exc:
         raise CaptureError(f"keyframe {n + 1} (frame {frame.name}): {exc}") from None
