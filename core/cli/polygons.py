@@ -109,6 +109,10 @@ def read_result(folder: Path) -> tuple[list[dict], list[float] | None,
                 raise ValueError(f"plane {r['id']}: normal and offset must be finite, the normal "
                                  "3 numbers, not zero")
             r["color"], r["kind"] = r.get("color", [0.8, 0.8, 0.8]), str(r.get("kind", ""))
+            r["color"] = [float(c) for c in r["color"]]
+            r["area"] = float(r["area"]) if "area" in r else float("nan")
+            if len(r["color"]) != 3 or not np.all(np.isfinite(r["color"])):
+                raise ValueError(f"plane {r['id']}: color must be 3 finite numbers")
     except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ValueError(f"{planes_path}: malformed planes file ({exc!r})") from None
     except RecursionError:
