@@ -10,6 +10,9 @@
    ``out/demo/simple-room.blend`` and a Cycles render ``out/demo/simple-room.png``.
 
 Run it again at any time: finished steps are skipped (``--capture`` picks another capture).
+``--worker-only`` makes just ``.venv-worker`` with requirements-worker.txt (any Python 3.10+, no
+bpy), the environment the extension's Set Up Worker button makes, and prints its interpreter for
+the extension's *Worker Python* preference.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from envs import REPO, ensure_main_venv
+from envs import REPO, ensure_main_venv, ensure_worker_venv
 
 CPU_TORCH_INDEX = "https://download.pytorch.org/whl/cpu"  # as airplanes_blender/worker_setup.py
 
@@ -32,8 +35,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--torch-index", default="", metavar="URL",
                    help="install torch from this wheel index first ('cpu': the CPU-only build, "
                         f"{CPU_TORCH_INDEX}); default: torch from the default index")
+    p.add_argument("--worker-only", action="store_true",
+                   help="only create .venv-worker with the worker's requirements and print its "
+                        "Python (for the extension's Worker Python preference)")
     args = p.parse_args(argv)
     index = CPU_TORCH_INDEX if args.torch_index == "cpu" else args.torch_index
+    if args.worker_only:
+        print(ensure_worker_venv(torch_index=index or None))
+        return 0
     python = ensure_main_venv(torch_index=index or None)
     name = args.capture.resolve().name
     blend, png = args.out / f"{name}.blend", args.out / f"{name}.png"
