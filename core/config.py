@@ -75,6 +75,11 @@ DEPTH_CHOICES = _choices(
     ("sensor", "Sensor", "the capture's depth images (fails on a capture without depth)"),
     ("mvs", "Multi-view Stereo", "depth from the posed colour images alone"),
 )
+COMPLETION_CHOICES = _choices(
+    ("auto", "Auto", "on for multi-view stereo depth (colour-only captures), off for sensor depth"),
+    ("on", "On", "planar completion of multi-view stereo depth (sensor depth is used as it is)"),
+    ("off", "Off", "stereo depth only where it is confident"),
+)
 DEVICE_CHOICES = _choices(
     ("auto", "Auto", "CUDA when torch sees a GPU, else the CPU"),
     ("cpu", "CPU", "the CPU"), ("cuda", "CUDA", "the first CUDA GPU"),
@@ -132,6 +137,10 @@ class ReconstructionConfig:
     mvs_width: int = option(256, "multi-view stereo working width (height keeps the aspect "
                                  "ratio)", label="Stereo Width", group="depth", unit="px",
                             min=32, max=4096)
+    depth_completion: str = option(
+        "auto", "fill the stereo depth's unconfident pixels from the planes their colour segment's "
+                "confident pixels support, kept where other keyframes agree", label="Planar "
+        "Completion", group="depth", choices=COMPLETION_CHOICES)
     max_depth: float = option(3.0, "depth readings farther than this are ignored",
                               group="depth", unit="m", min=0.0, min_exclusive=True,
                               max=100.0, soft_max=10.0)

@@ -86,10 +86,18 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         progress.stage("write", "writing results")
         progress.end()
         summary = write_result(writer, capture, keep, config, mesh, planar, embeddings, device,
-                               progress.stage_seconds, progress.extra)
+                               progress.stage_seconds, progress.extra,
+                               report_extra=depth_report(frames))
         writer.commit()
     progress.done(str(out_dir), summary)
     return summary
+
+
+def depth_report(frames: DepthFrames) -> dict:
+    """report.json's "depth_sources": pixels of stereo depth per source (stereo, completed,
+    none); empty for sensor depth."""
+    counts = frames.source_counts()
+    return {} if counts is None else {"depth_sources": counts}
 
 
 def fusion_channels(frames: DepthFrames, cues, provider, config: ReconstructionConfig):

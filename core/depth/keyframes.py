@@ -10,6 +10,7 @@ from ..capture import Capture
 from ..config import ReconstructionConfig
 from ..errors import CaptureError, MemoryBudgetError
 from ..imageio import working_size
+from .completion.params import NONE, STEREO
 from .sensor import depth_intrinsics, load_depth
 
 
@@ -22,6 +23,17 @@ class DepthFrames:
     poses: np.ndarray  # (N, 4, 4) camera-to-world
     names: list[str]
     color_camera: bool = False  # depth in the colour camera's pixels (MVS), not the depth sensor's
+    # (N, H, W) uint8 per-pixel source for stereo depth (core.depth.completion: NONE, STEREO,
+    # COMPLETED); None for sensor depth.
+    source: np.ndarray | None = None
+
+    def source_counts(self) -> dict | None:
+        """{"none", "stereo", "completed"} pixel counts (report.json), None for sensor depth."""
+        if self.source is None:
+            return None
+        from .completion import source_counts
+
+        return source_counts(self.source)
 
 
 def depth_source(capture: Capture, requested: str) -> str:
@@ -64,10 +76,44 @@ def mvs_keyframe_depth(capture: Capture, keep: list[int], config: Reconstruction
                        progress=None, device: str = "cpu") -> DepthFrames:
     from .mvs.capture_depth import capture_mvs
 
-    result, Ks, _ = capture_mvs(capture, keep, config.mvs_width, device,
-                                config.memory_budget_bytes(),
-                                None if progress is None else progress.update)
+    complete = config.depth_completion != "off"
+    share = 0.8 if complete else 1.0  # of the depth stage's progress bar: stereo, completion
+    result, Ks, size = capture_mvs(capture, keep, config.mvs_width, device,
+                                   config.memory_budget_bytes(),
+                                   None if progress is None else
+                                   lambda f, m: progress.update(share * f, m))
+    poses = capture.poses()[keep]
+    depths, source = result.depths, np.where(result.mask, STEREO, NONE).astype(np.uint8)
+    seconds = dict(result.seconds)
+    if complete:
+        done = complete_keyframes(capture, keep, result.depths, Ks, poses, size, device,
+                                  config.memory_budget_bytes(), progress)
+        depths, source = done.depths, done.source
+        seconds["completion"] = done.seconds
+        for key in ("per_keyframe", "cpu_per_keyframe"):
+            seconds[f"with_completion_{key}"] = result.seconds[key] + done.seconds[key]
     if progress is not None:
-        progress.extra["mvs"] = result.seconds
-    return DepthFrames(result.depths, Ks, capture.poses()[keep],
-                       [capture.frames[i].name for i in keep], color_camera=True)
+        progress.extra["mvs"] = seconds
+    return DepthFrames(depths, Ks, poses, [capture.frames[i].name for i in keep],
+                       color_camera=True, source=source)
+
+
+def complete_keyframes(capture: Capture, keep: list[int], depths: np.ndarray, Ks: np.ndarray,
+                       poses: np.ndarray, size: tuple[int, int], device: str,
+                       budget: int | None = None, progress=None):
+    """Planar completion (core/depth/completion) of the keyframes' confident stereo depth, each
+    checked against the neighbouring keyframes the stereo's consistency test uses."""
+    from dataclasses import replace
+
+    from ..imageio import load_color
+    from .completion import complete_depths
+    from .mvs.neighbours import select_sources
+    from .mvs.params import MVSParams
+
+    mvs = MVSParams()
+    near = select_sources(np.arange(len(keep)), Ks, poses, size,
+                          replace(mvs, n_sources=mvs.consistency_views, min_baseline=0.0))
+    update = None if progress is None else lambda f, m: progress.update(0.8 + 0.2 * f, m)
+    return complete_depths(depths, lambda i: load_color(capture.frames[keep[i]], size), Ks, poses,
+                           near, (mvs.min_depth, mvs.max_depth), device=device, progress=update,
+                           memory_budget_bytes=budget)

@@ -27,8 +27,25 @@ def capture_mvs(capture: Capture, keep: list[int], width: int, device: str = "cp
     names = [capture.frames[i].name for i in keep]
     result = stereo_depths(lambda i: to_grey(load_color(capture.frames[i], size)), Ks,
                            capture.poses(), size, keep, params, device, progress, names)
-    if not result.mask.any():
-        raise EmptyResultError(
-            f"{capture.root}: multi-view stereo found no reliable depth in {len(keep)} keyframes "
-            "(too little texture or camera motion, or poses that do not match the images)")
+    check_confident(result, capture.root, params)
     return result, Ks[keep], size
+
+
+def check_confident(result: StereoResult, root, params: MVSParams) -> None:
+    """EmptyResultError naming why when no keyframe has confident stereo depth: a capture without
+    texture, or whose cameras do not move (no source frame at ``min_baseline``)."""
+    R = len(result.mask)
+    empty = int((~result.mask.reshape(R, -1).any(1)).sum())
+    if empty < R:
+        return
+    no_source = sum(len(s) == 0 for s in result.sources)
+    if no_source == R:
+        why = (f"no frame is at least {params.min_baseline * 100:.0f} cm from any keyframe with "
+               "an overlapping view (the camera does not move: stereo needs a baseline)")
+    elif no_source:
+        why = (f"{no_source} have no source frame with a baseline, and the rest too little "
+               "texture to match, or poses that do not match the images")
+    else:
+        why = ("the images have too little texture to match, or the poses do not match the "
+               "images")
+    raise EmptyResultError(f"{root}: no confident depth in {empty} of {R} keyframes: {why}")
