@@ -1,6 +1,7 @@
 """Fixed benchmark splits and the on-disk cache of their generated scenes.
 
-``val`` is for tuning, ``test`` for reporting; never tune on ``test``. Each scene is a seed and a
+``val`` is for tuning, ``test`` for reporting; never tune on ``test``. ``val2`` / ``test2`` are
+the same roles on rooms of the ``varied`` preset. Each scene is a seed and a
 preset of ``python -m lab synth`` (lab/synth/presets.py), presets mixed so that any first N
 scenes of a split already span several kinds of room. Scenes are generated on first use into
 ``<cache>/<split>/<seed>-<preset>[-noisy][-f<frames>][-x<hash of extra generator args>]`` where
@@ -42,6 +43,10 @@ def _split(first_seed: int, n: int) -> list[SceneSpec]:
 SPLITS: dict[str, list[SceneSpec]] = {
     "val": _split(1000, 12),
     "test": _split(2000, 12),
+    # rooms from the wider ``varied`` generator (lab/synth/varied.py): does a choice made on
+    # ``val`` carry over to rooms it was not made on? ``val2`` to check, ``test2`` to report
+    "val2": [SceneSpec(3000 + i, "varied") for i in range(6)],
+    "test2": [SceneSpec(4000 + i, "varied") for i in range(6)],
 }
 
 

@@ -137,8 +137,12 @@ def _view_score(geom: Geometry, K: np.ndarray, size, pos, yaw, pitch) -> float:
 
 
 def camera_path(scene: Scene, geom: Geometry, K: np.ndarray, size: tuple[int, int], frames: int,
-                rng: np.random.Generator, clearance: float = 0.45) -> np.ndarray:
-    """(frames, 4, 4) camera-to-world poses (OpenCV axes)."""
+                rng: np.random.Generator, clearance: float = 0.45,
+                height: tuple[float, float] = (1.25, 1.6),
+                pitch: tuple[float, float] = (-22.0, -10.0), sway: float = 30.0) -> np.ndarray:
+    """(frames, 4, 4) camera-to-world poses (OpenCV axes): a handheld walk at ``height`` (m,
+    capped 0.5 m under the ceiling), pitched ``pitch`` degrees, the head swaying ``sway``
+    degrees around the chosen headings (the ``varied`` preset draws these, lab/synth/varied.py)."""
     grid, dist = free_space(scene)
     length = STEP_M * 1.5 * frames + 1.0  # the spline cuts corners; frames stop when enough
     path = None
@@ -158,9 +162,9 @@ def camera_path(scene: Scene, geom: Geometry, K: np.ndarray, size: tuple[int, in
     keep = np.concatenate([[True], seg > 1e-6])
     path, s = path[keep], s[keep]
 
-    height = rng.uniform(1.25, min(1.6, scene.height - 0.5))
+    height = rng.uniform(min(height[0], scene.height - 0.6), min(height[1], scene.height - 0.5))
     z = height + _smooth_noise(rng, s, 0.08, 2.5) + 0.01 * np.sin(2 * np.pi * s / 0.7)
-    base_pitch = np.deg2rad(rng.uniform(-22.0, -10.0))
+    base_pitch = np.deg2rad(rng.uniform(*pitch))
     pitch = base_pitch + np.deg2rad(_smooth_noise(rng, s, 8.0, 3.0))
     roll = np.deg2rad(_smooth_noise(rng, s, 2.5, 2.0))
 
@@ -186,7 +190,7 @@ def camera_path(scene: Scene, geom: Geometry, K: np.ndarray, size: tuple[int, in
     yaw_st = np.unwrap(cand[idx[::-1]] + rng.uniform(-0.15, 0.15, len(stations)))
     # Looking around: a slow sway of the head on top of the chosen headings.
     yaw = (PchipInterpolator(stations, yaw_st)(s)
-           + np.deg2rad(_smooth_noise(rng, s, 30.0, 3.0, terms=2)))
+           + np.deg2rad(_smooth_noise(rng, s, sway, 3.0, terms=2)))
 
     # Frames every ~10 cm or ~10 degrees.
     rots = np.stack([look_rotation(a, b, c) for a, b, c in zip(yaw, pitch, roll)])

@@ -1,5 +1,5 @@
-"""Room recipes: ``simple``, ``living``, ``office``, ``bedroom``, ``lshape`` and ``default`` (a
-random one of the others, by seed).
+"""Room recipes: ``simple``, ``living``, ``office``, ``bedroom``, ``lshape``, ``default`` (a
+random one of those, by seed) and ``varied`` (wider ranges of everything, lab/synth/varied.py).
 
 Each recipe draws the room (size, shape, height), a palette of materials, and asks the builders
 for items in an order that places the big furniture first; items that do not fit are skipped.
@@ -12,7 +12,7 @@ import numpy as np
 from . import builders as B
 from .scene import Scene
 
-PRESETS = ("simple", "living", "office", "bedroom", "lshape", "default")
+PRESETS = ("simple", "living", "office", "bedroom", "lshape", "default", "varied")
 
 
 def _seed(rng) -> int:
@@ -125,7 +125,7 @@ def _frames(b, rng, m, n):
 def _room(rng, kind: str) -> tuple[list, float]:
     if kind == "lshape":
         W, D = rng.uniform(5.0, 7.0), rng.uniform(4.5, 6.0)
-        d1 = rng.uniform(2.4, D - 2.2)
+        d1 = rng.uniform(2.4, max(2.4, D - 2.2))
         w2 = rng.uniform(2.4, W - 2.2)
         boxes = [(0.0, 0.0, W, d1), (0.0, d1, w2, D)]
     elif kind == "small":
@@ -241,6 +241,8 @@ def build_scene(preset: str, seed: int, rng: np.random.Generator) -> Scene:
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     name = preset
+    if preset == "varied":
+        return _build_varied(seed, rng)
     if preset == "default":
         name = ["living", "office", "bedroom", "lshape"][int(rng.integers(4))]
     shape, recipe = _RECIPES[name]
@@ -252,5 +254,17 @@ def build_scene(preset: str, seed: int, rng: np.random.Generator) -> Scene:
     recipe(b, rng, m)
     if preset == "default" and name != "lshape" and rng.random() < 0.4:
         B.platform(b, rng, m["wood"], m["white_wood"])
+    B.finish_walls(b)
+    return b.scene
+
+
+def _build_varied(seed: int, rng) -> Scene:
+    from .varied import varied
+
+    shape = ("small", "rect", "lshape")[int(rng.integers(3))]
+    boxes, height = _room(rng, shape)
+    b = B.SceneBuilder(boxes, height, "varied", seed)
+    m = _palette(b, rng)
+    varied(b, rng, m)
     B.finish_walls(b)
     return b.scene

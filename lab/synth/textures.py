@@ -84,6 +84,16 @@ def _fabric(rng, rec, n):
     return _rgb(rec["color"]) * g[..., None]
 
 
+def _wallpaper(rng, rec, n):
+    """Vertical stripes of two colours with a faint pattern: a papered wall."""
+    k = rec.get("stripes", 12)
+    x = np.arange(n) / n
+    stripe = (np.floor(x * k) % 2)[None, :, None]
+    a, b = _rgb(rec["color"]), _rgb(rec.get("color2", np.asarray(rec["color"]) * 0.85))
+    img = a + (b - a) * stripe
+    return img * (1 + 0.04 * _noise(rng, n, 0.8, fmin=6)[..., None])
+
+
 def _carpet(rng, rec, n):
     g = 1 + 0.18 * _noise(rng, n, 0.3, fmin=20) + 0.1 * _noise(rng, n, 1.4)
     return _rgb(rec["color"]) * g[..., None]
@@ -161,7 +171,7 @@ def _window(rng, rec, n):
 _MAKERS = {
     "plain": _plain, "plaster": _plaster, "wood": _wood, "tiles": _tiles, "fabric": _fabric,
     "carpet": _carpet, "poster": _poster, "whiteboard": _whiteboard, "screen": _screen,
-    "window": _window, "leaves": _leaves, "metal": _metal,
+    "window": _window, "leaves": _leaves, "metal": _metal, "wallpaper": _wallpaper,
 }
 
 

@@ -371,3 +371,68 @@ def test_cycles_edges_match_the_ray_cast_masks_and_repeat(tmp_path):
     render_cycles(scene, K, P[None], ["frame-000000"], SMALL, again, samples=4, seed=0)
     assert ((again / "frame-000000.color.png").read_bytes()
             == (tmp_path / "frame-000000.color.png").read_bytes())
+
+
+# ---------------------------------------------------------------------------------------------
+# The varied generator (val2 / test2)
+
+
+def test_varied_rooms_draw_wider_ranges_than_the_recipes():
+    from lab.synth.varied import camera_style
+
+    walls, offsets, styles, shapes = set(), [], set(), set()
+    for seed in range(8):
+        scene = build_scene("varied", seed, np.random.default_rng(seed))
+        wall_mat = next(r.material for r in scene.rects if r.kind == "wall")
+        walls.add(scene.materials[wall_mat].texture["type"])
+        shapes.add(len(scene.floor_boxes))
+        planes = planes_table(scene)
+        wall_planes = [p for p in planes if p["kind"] == "wall"]
+        for p in planes:
+            if p["kind"] in ("poster", "whiteboard", "tv", "door"):
+                n = np.array(p["normal"])
+                near = [w["offset"] - p["offset"] for w in wall_planes
+                        if np.dot(w["normal"], n) > 0.999 and abs(w["offset"] - p["offset"]) < 0.1]
+                offsets += near
+        styles.add(camera_style(np.random.default_rng(seed))["sway"])
+    assert "wallpaper" in walls and len(walls) >= 3
+    assert shapes == {1, 2}
+    assert min(offsets) < 0.006 and max(offsets) > 0.015  # proud planes beyond 3-12 mm
+    assert len(styles) >= 2
+
+
+def test_cabinet_row_is_two_touching_tops_of_one_height():
+    from lab.synth.varied import cabinet_row
+
+    for seed in range(5):
+        b = B.SceneBuilder([(0.0, 0.0, 4.0, 3.0)], 2.5, "test", seed)
+        plain = b.material("plain", {"type": "plain", "color": (0.5, 0.5, 0.5), "amp": 0.0})
+        B.room_shell(b, None, plain, plain, plain)
+        assert cabinet_row(b, np.random.default_rng(seed), (plain, plain), plain)
+        tops = [r for r in b.scene.rects if r.kind == "cabinet" and abs(r.normal[2]) > 0.99]
+        assert len(tops) == 2 and tops[0].plane_id != tops[1].plane_id
+        assert tops[0].origin[2] == pytest.approx(tops[1].origin[2])
+        corners = [np.array([r.origin, r.origin + r.u, r.origin + r.v, r.origin + r.u + r.v])
+                   for r in tops]
+        gap = min(np.linalg.norm(a - c) for a in corners[0] for c in corners[1])
+        assert gap < 1e-6  # they share an edge
+
+
+def test_wallpaper_texture_has_stripes():
+    from lab.synth.textures import make_texture
+
+    img = make_texture({"type": "wallpaper", "color": (0.8, 0.7, 0.6), "color2": (0.5, 0.4, 0.3),
+                        "stripes": 8, "seed": 1, "size": 64}).astype(float)
+    columns = img.mean(axis=(0, 2))
+    assert columns.max() - columns.min() > 40
+
+
+def test_new_splits_use_the_varied_preset_and_leave_the_old_ones_alone():
+    from lab.benchmark.splits import SPLITS
+
+    assert [s.seed for s in SPLITS["val"]] == list(range(1000, 1012))
+    assert [s.seed for s in SPLITS["test"]] == list(range(2000, 2012))
+    for name in ("val2", "test2"):
+        assert len(SPLITS[name]) == 6 and {s.preset for s in SPLITS[name]} == {"varied"}
+    seeds = [s.seed for split in SPLITS.values() for s in split]
+    assert len(seeds) == len(set(seeds))
