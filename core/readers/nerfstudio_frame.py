@@ -13,7 +13,8 @@ capture's, see :mod:`core.readers.nerfstudio`) the map is ``s * T @ A^-1``.
 :func:`to_nerfstudio_matrix` gives that 4x4 similarity; :func:`planes_in_frame` moves planes.json
 entries by a similarity (``n . x + d = 0``: ``n' = R n``, ``d' = s (d - n' . t)``, centroids
 moved, areas times ``s^2``). ``python -m core.readers.nerfstudio_frame RESULT DATAPARSER_JSON
---out FILE`` writes a result's planes in nerfstudio's frame to FILE.
+--out FILE [--mesh FILE.ply]`` writes a result's planes (and its planar mesh) in nerfstudio's
+frame.
 """
 
 from __future__ import annotations
@@ -94,6 +95,29 @@ def _write_json(path: Path, data: dict) -> None:
         raise CaptureError(f"cannot write {path} ({exc})") from None
 
 
+def _write_mesh(source: Path, out: Path, M: np.ndarray) -> None:
+    """``source``'s vertices (and normals) moved by the similarity ``M``, written to ``out``."""
+    from ..results.ply import read_ply, write_ply
+
+    try:
+        vertices, faces, attributes = read_ply(source)
+    except (OSError, ValueError) as exc:
+        raise CaptureError(f"{source}: cannot read ({exc})") from None
+    s = float(np.cbrt(np.linalg.det(M[:3, :3])))
+    moved = vertices.astype(np.float64) @ M[:3, :3].T + M[:3, 3]
+    if all(k in attributes for k in ("nx", "ny", "nz")):
+        n = np.stack([attributes[k] for k in ("nx", "ny", "nz")], 1) @ (M[:3, :3] / s).T
+        attributes = {**attributes, **{k: n[:, i].astype(attributes[k].dtype)
+                                       for i, k in enumerate(("nx", "ny", "nz"))}}
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        write_ply(tmp, moved, faces, attributes)
+        os.replace(tmp, out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise CaptureError(f"cannot write {out} ({exc})") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m core.readers.nerfstudio_frame",
@@ -101,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("result", help="result folder holding planes.json")
     parser.add_argument("dataparser", help="ns-train's dataparser_transforms.json")
     parser.add_argument("--out", required=True, help="JSON file to write")
+    parser.add_argument("--mesh", default="",
+                        help="also write the result's planar_mesh.ply, moved, to this PLY file")
     parser.add_argument("--transforms", default="",
                         help="the capture's transforms.json (for its applied_transform); default: "
                              "the one in planes.json's capture folder")
@@ -115,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         planes = planes_in_frame(result.get("planes", []), M)
         _write_json(Path(args.out), {**result, "frame": "nerfstudio", "to_nerfstudio": M.tolist(),
                                      "planes": planes})
+        if args.mesh:
+            _write_mesh(Path(args.result) / "planar_mesh.ply", Path(args.mesh), M)
     except CaptureError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

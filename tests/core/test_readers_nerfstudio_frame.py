@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 from core.errors import CaptureError
 from core.readers import read_capture
 from core.readers.nerfstudio_frame import planes_in_frame, to_nerfstudio_matrix
+from core.results.ply import read_ply, write_ply
 from tests.core.reader_fixtures import GL, REPO, check_round_trip, image, poses
 
 SIZE = (160, 120)
@@ -103,14 +104,23 @@ def test_cli_writes_the_planes_in_nerfstudio_frame(tmp_path):
                "area": 3.0}]
     (result / "planes.json").write_text(json.dumps({"version": 1, "capture": str(root),
                                                     "planes": planes}))
+    square = np.array([[0, 0, 1.0], [1, 0, 1], [1, 1, 1], [0, 1, 1]], np.float32)
+    write_ply(result / "planar_mesh.ply", square, np.array([[0, 1, 2], [0, 2, 3]]),
+              {"plane_id": np.zeros(4, np.int32)})
     out = tmp_path / "planes_ns.json"
     done = subprocess.run([sys.executable, "-m", "core.readers.nerfstudio_frame", str(result),
-                           str(root / "dataparser_transforms.json"), "--out", str(out)],
+                           str(root / "dataparser_transforms.json"), "--out", str(out),
+                           "--mesh", str(tmp_path / "mesh_ns.ply")],
                           cwd=REPO, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     data = json.loads(out.read_text())
     assert data["frame"] == "nerfstudio"
     assert np.allclose(data["planes"][0]["centroid"], _ns_point(np.array([1, 2, 1.0])))
+    vertices, faces, attrs = read_ply(tmp_path / "mesh_ns.ply")
+    assert np.allclose(vertices, [_ns_point(v) for v in square.astype(float)], atol=1e-5)
+    n2, d2 = np.asarray(data["planes"][0]["normal"]), data["planes"][0]["offset"]
+    assert np.allclose(vertices @ n2 + d2, 0, atol=1e-5)  # the mesh lies on its moved plane
+    assert faces.shape == (2, 3) and "plane_id" in attrs
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"transform": T_DP[:3].tolist()}))
     done = subprocess.run([sys.executable, "-m", "core.readers.nerfstudio_frame", str(result),
