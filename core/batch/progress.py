@@ -23,6 +23,7 @@ class BatchProgress:
         self.running: dict[str, float] = {}  # name -> start time
         self.stages: dict[str, str] = {}
         self.durations: list[float] = []
+        self.running_label = "running"  # Ray: "running or queued" (Ray decides which)
         self._lock = threading.Lock()
         self._last = ""
 
@@ -72,7 +73,7 @@ class BatchProgress:
         eta = self.eta()
         text = (f"batch: {self.done + self.failed + self.skipped}/{self.total} "
                 f"({self.done} done, {self.failed} failed, {self.skipped} skipped), "
-                f"{len(self.running)} running")
+                f"{len(self.running)} {self.running_label}")
         if eta is not None and (self.running or left_to_run(self) > 0):
             text += f", ETA {_clock(eta)}"
         if self.tty and self.stages:

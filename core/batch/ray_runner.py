@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import signal
 import time
 from typing import Callable
 
@@ -62,10 +63,13 @@ def run_ray(jobs: list[Job], run: Callable[..., Outcome], address: str, threads:
     batch was interrupted. Leaves a cluster it joined running, and shuts down one it started."""
     import ray
 
+    handler = signal.getsignal(signal.SIGTERM)
     joined = connect(address, cpus)
+    signal.signal(signal.SIGTERM, handler)  # ray.init installs its own, which just dies
     try:
         capacity = int(ray.cluster_resources().get("memory", 0)) or None
         remote = ray.remote(_task)
+        progress.running_label = "running or queued"
         refs = {}
         for job in jobs:
             memory = max(1, min(job.estimate, capacity) if capacity else job.estimate)
