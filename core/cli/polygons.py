@@ -101,6 +101,11 @@ def read_result(folder: Path) -> tuple[list[dict], list[float] | None,
         with open(planes_path, encoding="utf-8") as fh:
             meta = json.load(fh)
         records = [dict(r) for r in meta["planes"]]
+        up = meta.get("up")
+        if up is not None:
+            up = [float(x) for x in up]
+            if len(up) != 3 or not np.all(np.isfinite(up)):
+                raise ValueError("'up' must be 3 finite numbers")
         for r in records:
             r["id"], r["offset"] = int(r["id"]), float(r["offset"])
             r["normal"] = [float(x) for x in r["normal"]]
@@ -126,7 +131,7 @@ def read_result(folder: Path) -> tuple[list[dict], list[float] | None,
         raise ValueError(f"{mesh_path}: vertex positions are not all finite")
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise ValueError(f"{mesh_path}: faces index vertices outside 0..{len(vertices) - 1}")
-    return records, meta.get("up"), (vertices, faces, attrs["plane_id"].astype(np.int64))
+    return records, up, (vertices, faces, attrs["plane_id"].astype(np.int64))
 
 
 def plane_names(records: list[dict]) -> list[str]:
