@@ -182,9 +182,13 @@ def cancel_setup() -> bool:
 
 
 def check(context: bpy.types.Context | None = None) -> WorkerReport:
-    """Run the worker's probe with the interpreter in use and remember its report."""
+    """Run the worker's probe with the interpreter in use (blocking) and remember its report."""
     python, _source = worker_python(context)
-    report = check_worker(python)
+    return remember(python, check_worker(python))
+
+
+def remember(python: str, report: WorkerReport) -> WorkerReport:
+    """Keep ``report`` as the last word on ``python`` (the preferences draw it)."""
     _reports[python] = report
     return report
 

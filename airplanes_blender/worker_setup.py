@@ -22,7 +22,6 @@ import json
 import os
 import re
 import shutil
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -280,26 +279,46 @@ def probe_argv(python: str) -> list[str]:
     return [str(python), "-c", _PROBE]
 
 
-def check_worker(python: str, timeout: float = CHECK_TIMEOUT_S) -> WorkerReport:
-    """Run the probe with ``python`` from the extension's folder and read its report."""
+def start_check(python: str) -> WorkerJob | WorkerReport:
+    """Start the probe with ``python`` from the extension's folder, as a job to follow; a
+    report at once when it cannot start (no such interpreter)."""
     if not python or not (os.path.isfile(python) or shutil.which(python)):
         return WorkerReport(python, False, problems=[f"Worker Python not found: {python}"],
                             missing=[name for name, _ in WORKER_MODULES])
+    job = WorkerJob(probe_argv(python), cwd=extension_root(), env=worker_env())
     try:
-        run = subprocess.run(probe_argv(python), cwd=str(extension_root()), env=worker_env(),
-                             stdin=subprocess.DEVNULL, capture_output=True, text=True,
-                             encoding="utf-8", errors="replace", timeout=timeout)
-    except (OSError, subprocess.TimeoutExpired) as exc:
+        return job.start()
+    except WorkerStartError as exc:
         return WorkerReport(python, False, problems=[f"could not run {python}: {exc}"])
+
+
+def check_report(job: WorkerJob, python: str) -> WorkerReport:
+    """The report of an ended probe ``job``."""
+    result = job.result
+    assert result is not None, "check_report() before the probe ended"
+    if result.status == "cancelled":
+        return WorkerReport(python, False, problems=["check cancelled"])
     try:
-        data = json.loads(run.stdout.strip().splitlines()[-1])
-    except (ValueError, IndexError):
-        tail = (run.stderr or run.stdout or "").strip().splitlines()[-3:]
+        data = json.loads(job.last_output)
+    except ValueError:
+        tail = (job.stderr_tail(lines=3) or job.last_output).splitlines()
         return WorkerReport(python, False, problems=[f"{python} did not run the check "
-                                                     f"(exit status {run.returncode})", *tail])
+                                                     f"(exit status {result.returncode})", *tail])
     ok = not data["missing"] and not data["problems"] and bool(data.get("device"))
     return WorkerReport(python, ok, data["versions"], data.get("device", ""), data["missing"],
                         data["problems"])
+
+
+def check_worker(python: str, timeout: float = CHECK_TIMEOUT_S) -> WorkerReport:
+    """Run the probe with ``python`` and wait for its report (background mode, scripts)."""
+    job = start_check(python)
+    if isinstance(job, WorkerReport):
+        return job
+    job.run_to_end(timeout=timeout)
+    if job.result.status == "error" and job.result.returncode is not None \
+            and job.result.returncode < 0:
+        return WorkerReport(python, False, problems=[job.result.message])
+    return check_report(job, python)
 
 
 def folder_size(path: str | os.PathLike) -> int:

@@ -2,7 +2,8 @@
 
 Set Up Worker is modal with a UI (a timer follows the child processes, progress in the status
 bar and the preferences, Esc or Cancel stops it and removes the half-made environment) and
-blocking in background mode or from a script (``execute``).
+blocking in background mode or from a script (``execute``). Check Worker likewise follows its
+probe from a timer with a UI (importing torch takes seconds), and blocks without one.
 """
 
 from __future__ import annotations
@@ -10,7 +11,15 @@ from __future__ import annotations
 import bpy
 
 from ..airplanes_blender import preferences as prefs
-from ..airplanes_blender.worker_setup import SetupError, SetupJob, folder_size
+from ..airplanes_blender.job_runner import WorkerJob
+from ..airplanes_blender.worker_setup import (
+    SetupError,
+    SetupJob,
+    WorkerReport,
+    check_report,
+    folder_size,
+    start_check,
+)
 
 TIMER_S = 0.25
 
@@ -122,8 +131,49 @@ class AIRPLANES_OT_check_worker(bpy.types.Operator):
     bl_label = "Check Worker"
     bl_options = {"REGISTER"}
 
+    _job: WorkerJob | None = None
+    _python = ""
+    _timer = None
+
     def execute(self, context: bpy.types.Context) -> set[str]:
-        report = prefs.check(context)
+        return self._report(prefs.check(context))
+
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        # Importing torch takes seconds (about 20 on a loaded machine): follow it from a timer.
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        self._python = prefs.worker_python(context)[0]
+        job = start_check(self._python)
+        if isinstance(job, WorkerReport):
+            return self._report(prefs.remember(self._python, job))
+        self._job = job
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(TIMER_S, window=context.window)
+        wm.modal_handler_add(self)
+        _status(context, f"AirPlanes: checking the worker {self._python}    (Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        if event.type == "ESC" and event.value == "PRESS":
+            self._job.cancel()
+        elif event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        self._job.poll()
+        if self._job.result is None:
+            return {"RUNNING_MODAL"}
+        self.cancel(context)
+        return self._report(prefs.remember(self._python, check_report(self._job,
+                                                                      self._python)))
+
+    def cancel(self, context: bpy.types.Context) -> None:
+        if self._job is not None and self._job.running:
+            self._job.cancel()
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        _status(context, None)
+
+    def _report(self, report: WorkerReport) -> set[str]:
         for line in report.lines():
             self.report({"INFO"} if report.ok else {"ERROR"}, f"AirPlanes: {line}")
         return {"FINISHED"} if report.ok else {"CANCELLED"}

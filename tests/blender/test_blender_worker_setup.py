@@ -175,3 +175,22 @@ def test_reconstruct_without_the_packages_says_what_to_press(prefs, bare_python,
     with pytest.raises(RuntimeError, match="No module named .*press Set Up Worker"):
         bpy.ops.airplanes.reconstruct()
     assert counts() == before and settings.status == "FAILED"
+
+
+def test_check_runs_as_a_job_that_does_not_block(ext, worker_python):
+    """What Check Worker follows from its timer: the probe starts at once and is polled."""
+    setup = ext("airplanes_blender.worker_setup")
+    t0 = time.monotonic()
+    job = setup.start_check(worker_python)
+    assert time.monotonic() - t0 < 1.0 and job.running
+    polls = 0
+    while job.result is None:
+        job.poll(timeout=0.05)
+        polls += 1
+    assert polls > 1
+    assert setup.check_report(job, worker_python).ok
+    job = setup.start_check(worker_python)
+    job.cancel()
+    assert setup.check_report(job, worker_python).problems == ["check cancelled"]
+    missing = setup.start_check("/no/such/python3")
+    assert isinstance(missing, setup.WorkerReport) and not missing.ok
