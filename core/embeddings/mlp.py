@@ -17,10 +17,17 @@ push pairs of ``relu(t_p - ||e_i - e_j||)``, ``t_p = 1.0``, the means over all p
 of the iteration. Pixels: 400 drawn uniformly at random per frame per iteration among the frame's
 pixels with depth in (0, 3 m] and a normal.
 
+Pairs (``pairs_per_pixel`` A, default 32): each pixel is paired with the frame's first A pixels
+(the pixels are drawn at random, so these are a random subset), so each pair is a uniform draw
+among the frame's pairs and the two means estimate the all-pairs means, over (F, 400, 32) instead
+of (F, 400, 400) tensors (:func:`anchor_push_pull_loss`); ``pairs_per_pixel=0`` is the paper's
+all pairs (:func:`push_pull_loss`). Why: docs/METHOD.md, Embeddings.
+
 Batching: the pixels of all frames of one iteration go through the MLP in one forward pass
-``(F*400, 144)``; pair masks and distances are ``(F, 400, 400)`` tensors (``torch.cdist`` on the
-cue embeddings, ``bmm`` on the normals, a Gram-matrix distance on the predictions). There is no
-Python loop over frames or pairs inside an iteration.
+``(F*400, 144)``; with all pairs, pair masks and distances are ``(F, 400, 400)`` tensors
+(``torch.cdist`` on the cue embeddings, ``bmm`` on the normals, a Gram-matrix distance on the
+predictions), with anchors ``(F, 400, A)``. There is no Python loop over frames or pairs inside an
+iteration.
 
 Schedules
 ---------

@@ -7,10 +7,11 @@ worker thread while the next keyframe is fused and its cues computed (torch, SLI
 numpy release the GIL, so two cores can both work); the MLP sees the same keyframes in the same
 order as without it, so the weights are the same. ``wait`` is the time a keyframe waited for the
 previous one's MLP, ``wall`` the keyframe path's own time (what bounds the keyframe rate).
-Per update (:meth:`OnlineReconstructor.update`, every K keyframes):
-the mesh re-extracted, embeddings evaluated on its vertices, planes by mean-shift with geometry
-(``core.online.planes``), planarized, ids kept stable by Hungarian matching against the last
-update (``core.online.tracking``). Each step's wall time goes into :attr:`timings`.
+Per update (:meth:`OnlineReconstructor.update`, every K keyframes): the mesh re-extracted (while
+the last keyframe's MLP update finishes), embeddings evaluated on its vertices, planes by
+mean-shift with geometry (``core.online.planes``), planarized, ids kept stable by Hungarian
+matching against the last update (``core.online.tracking``). Each step's wall time goes into
+:attr:`timings`.
 
 TSDF bounds: unknown in advance, so the volume grows (``core.fusion.tsdf.grow_volume``) when a
 frame's back-projected depth reaches beyond it, by ``grow_margin`` metres more than needed so that a
@@ -147,16 +148,18 @@ class OnlineReconstructor:
         timings are added to the last keyframe's."""
         t = self.timings[-1] if self.timings else {}
         if self.volume is None:
+            self.wait_mlp()
+            return None
+        t0 = time.perf_counter()
+        try:
+            mesh = extract_mesh(self.volume)  # beside the last keyframe's MLP update
+        except EmptyResultError:
+            self.wait_mlp()
             return None
         tw = time.perf_counter()
         self.wait_mlp()
-        t0 = time.perf_counter()
-        t["wait"] = t.get("wait", 0.0) + t0 - tw
-        try:
-            mesh = extract_mesh(self.volume)
-        except EmptyResultError:
-            return None
         t1 = time.perf_counter()
+        t["wait"] = t.get("wait", 0.0) + t1 - tw
         emb = self.trainer.embed(mesh.vertices)
         t2 = time.perf_counter()
         labels = online_planes(mesh.vertices, mesh.normals, mesh.edges, emb, self.planes)
@@ -175,7 +178,7 @@ class OnlineReconstructor:
         self._points = mesh.vertices
         self._tracks = np.where(labels >= 0, track_ids[np.maximum(labels, 0)], -1)
         self._next_id = tracked.next_id
-        t.update(mesh=t1 - t0, embed=t2 - t1, clustering=t3 - t2)
-        t["wall"] = t.get("wall", 0.0) + t3 - tw
+        t.update(mesh=tw - t0, embed=t2 - t1, clustering=t3 - t2)
+        t["wall"] = t.get("wall", 0.0) + t3 - t0
         return Update(mesh, emb, labels, track_ids, planar,
                       tracked.changed_fraction if had_planes else None)

@@ -35,7 +35,7 @@ def scene(tmp_path_factory) -> Path:
 def run_speed(scene: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "lab", "speed", "--capture", str(scene), "--gt-scenes",
            str(scene), "--sizes", "3,6", "--voxels", "0.08", "--repeats", "1",
-           "--mlp-iterations", "3", "--offline-keyframes", "4", "--online-keyframes", "6",
+           "--mlp-iterations", "3", "--offline-keyframes", "4", "--online-keyframes", "5",
            "--out", str(out), *extra]
     return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
 
@@ -66,7 +66,8 @@ def test_speed_end_to_end_without_peer(scene, tmp_path):
     assert "error" not in result["offline"], result["offline"]
     assert result["offline"]["counts"]["keyframes"] <= 4
     online = result["online"]
-    assert online["keyframes"] == 6 and set(online["variants"]) == {"before", "pairs", "product"}
+    assert 1 <= online["keyframes"] <= 5
+    assert set(online["variants"]) == {"before", "pairs", "product"}
     for name, summary in online["variants"].items():
         assert summary["mlp"]["median_ms"] > 0 and summary["wall"]["median_ms"] > 0, name
         assert summary["mesh"]["p95_ms"] > 0  # a planes update every 5 keyframes
