@@ -182,11 +182,11 @@ class ReconstructionConfig:
         0.2, "planes whose median embeddings are closer than this are merged", group="grouping",
         min=0.0, max=10.0)
     join_max_gap: float = option(
-        0.0, "coplanar parts of a plane up to this far apart are joined when no keyframe saw "
+        3.0, "coplanar parts of a plane up to this far apart are joined when no keyframe saw "
              "their gap empty (an occluder hid it; 0: off)", group="grouping", unit="m",
         min=0.0, max=100.0, soft_max=10.0)
     join_offset: float = option(
-        0.05, "occlusion join: each part's centre within this of the other part's plane",
+        0.03, "occlusion join: each part's centre within this of the other part's plane",
         group="grouping", unit="m", min=0.0, max=1.0)
     join_embedding_distance: float = option(
         0.5, "occlusion join, AirPlanes: the parts' median embeddings closer than this",

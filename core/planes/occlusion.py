@@ -46,7 +46,7 @@ class JoinParams:
     """Occlusion-aware joining of coplanar parts (defaults chosen on ``val``, docs/METHOD.md)."""
 
     normal_dot: float = 0.95          # signed dot of the two parts' plane normals
-    offset: float = 0.05              # m: each part's centre to the other part's plane
+    offset: float = 0.03              # m: each part's centre to the other part's plane
     embedding_distance: float = 0.5   # embedding method: median embeddings closer than this
     max_gap: float = 3.0              # m: parts farther apart than this are not tested
     min_vertices: int = 20            # smaller parts are left as they are
@@ -140,16 +140,6 @@ def seen_empty(points: np.ndarray, views: Views, margin: float) -> np.ndarray:
     return gap_evidence(points, views, margin)[0]
 
 
-def gap_hidden(points: np.ndarray, views: Views, params: JoinParams) -> bool:
-    """Whether a gap is hidden: at most ``max_seen_fraction`` of its points seen empty and at
-    least ``min_covered_fraction`` of them seen covered by surface."""
-    if len(points) == 0:
-        return False
-    empty, covered = gap_evidence(points, views, params.seen_margin)
-    return bool(empty.mean() <= params.max_seen_fraction
-                and (covered & ~empty).mean() >= params.min_covered_fraction)
-
-
 def join_occluded_parts(labels, points, normals, views: Views, embeddings=None,
                         params: JoinParams | None = None, seed: int = 0) -> np.ndarray:
     """Labels (V,) with coplanar parts whose gap is hidden from every keyframe given one id
@@ -178,7 +168,7 @@ def join_occluded_parts(labels, points, normals, views: Views, embeddings=None,
     part_pts = {}
     trees: dict[int, cKDTree] = {}
     rng = np.random.default_rng(seed)
-    accepted = []
+    tested, gap_pts, owner = [], [], []
     for i, j in pairs:
         for k in (i, j):
             if k not in part_pts:
@@ -186,14 +176,22 @@ def join_occluded_parts(labels, points, normals, views: Views, embeddings=None,
         a, b = (i, j) if counts[i] >= counts[j] else (j, i)  # the smaller part queries
         if a not in trees:
             trees[a] = cKDTree(part_pts[a])
-        big = a
-        normal, offset = plane_n[big], offsets[big]
-        pts, gap = gap_points(part_pts[a], part_pts[b], trees[a], normal, offset, params, rng)
-        if not params.min_gap <= gap <= params.max_gap:
-            continue
-        if not gap_hidden(pts, views, params):
-            continue
-        accepted.append((i, j))
+        pts, gap = gap_points(part_pts[a], part_pts[b], trees[a], plane_n[a], offsets[a], params,
+                              rng)
+        if params.min_gap <= gap <= params.max_gap and len(pts):
+            owner.append(np.full(len(pts), len(tested)))
+            tested.append((i, j))
+            gap_pts.append(pts)
+    if not tested:
+        return labels
+    owner = np.concatenate(owner)
+    empty, covered = gap_evidence(np.concatenate(gap_pts), views, params.seen_margin)
+    total = np.bincount(owner, minlength=len(tested))
+    empty_frac = np.bincount(owner, weights=empty, minlength=len(tested)) / total
+    covered_frac = np.bincount(owner, weights=covered & ~empty, minlength=len(tested)) / total
+    hidden = (empty_frac <= params.max_seen_fraction) & \
+        (covered_frac >= params.min_covered_fraction)
+    accepted = [pair for pair, ok in zip(tested, hidden) if ok]
     if not accepted:
         return labels
     acc = np.asarray(accepted)
