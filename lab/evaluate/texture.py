@@ -35,8 +35,10 @@ from core.texture.views import load_views
 BUDGET = 4 << 30
 
 
-def evaluate_result(folder: Path, every: int = 5, params: BakeParams | None = None) -> dict:
-    """Scores of one result folder (see the module docstring)."""
+def evaluate_result(folder: Path, every: int = 5, params: BakeParams | None = None,
+                    picture: Path | None = None) -> dict:
+    """Scores of one result folder (see the module docstring); ``picture``: a JPEG of the held-out
+    frame with the most plane pixels, photograph | photo texture | per-vertex colour."""
     report = json.loads((folder / "report.json").read_text())
     known = {f.name for f in config_fields()}
     config = ReconstructionConfig(**{k: v for k, v in report["config"].items() if k in known})
@@ -67,6 +69,8 @@ def evaluate_result(folder: Path, every: int = 5, params: BakeParams | None = No
                                             held_frames.depths[j])
         if mask.sum() < 100:
             continue
+        if picture is not None and mask.sum() > max([r["pixels"] for r in rows] or [0]):
+            _picture(picture, photo, tex, tex_ok, vc, vc_ok)
         rows.append({"frame": frame.name, "pixels": int(mask.sum()),
                      "coverage": float(mask.sum() / max(1, (vc_ok & target_mask(
                          capture.root, frame.name, size, depth, held_frames.depths[j])).sum())),
@@ -80,6 +84,14 @@ def evaluate_result(folder: Path, every: int = 5, params: BakeParams | None = No
     return {"result": str(folder), "bake_views": len(views), "held_out": len(rows),
             "bake_seconds": round(bake_s, 2), "megabytes": round(mb, 2),
             "texels": int(sum(c.texels for c in charts)), **summary, "frames": rows}
+
+
+def _picture(path: Path, photo, tex, tex_ok, vc, vc_ok) -> None:
+    """Photograph | photo texture | per-vertex colour (pixels without colour black)."""
+    tiles = [photo, np.where(tex_ok[..., None], tex, 0), np.where(vc_ok[..., None], vc, 0)]
+    strip = np.concatenate(tiles, axis=1)
+    bgr = np.round(np.clip(strip, 0, 1)[..., ::-1] * 255).astype(np.uint8)
+    cv2.imwrite(str(path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 90])
 
 
 def vertex_colors(frames, views, vertices: np.ndarray, config) -> np.ndarray:
@@ -185,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("results", nargs="+", type=Path)
     p.add_argument("--every", type=int, default=5, help="hold out every N-th frame")
     p.add_argument("--json", type=Path, help="write the per-scene rows here")
+    p.add_argument("--pictures", type=Path, help="folder for one comparison JPEG per result")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a BakeParams field (for tuning on val)")
     args = p.parse_args(argv)
@@ -194,7 +207,11 @@ def main(argv: list[str] | None = None) -> int:
         setattr(params, name, type(getattr(params, name))(value))
     rows = []
     for folder in args.results:
-        row = evaluate_result(folder, args.every, params)
+        picture = None
+        if args.pictures:
+            args.pictures.mkdir(parents=True, exist_ok=True)
+            picture = args.pictures / f"{folder.name}.jpg"
+        row = evaluate_result(folder, args.every, params, picture)
         rows.append(row)
         print(f"{folder.name}: PSNR texture {row.get('psnr_texture', float('nan')):.2f} dB, "
               f"vertex colour {row.get('psnr_vertex', float('nan')):.2f} dB; SSIM "
