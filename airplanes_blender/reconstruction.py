@@ -66,8 +66,8 @@ def resolve_paths(settings: AirPlanesSettings, capture: str = "", output: str = 
     if not capture_str:
         raise ReconstructionError("no capture set: choose the capture folder in the panel")
     capture_path = Path(capture_str).expanduser().resolve()
-    if capture_path.is_file() and capture_path.suffix.lower() != ".json":
-        raise ReconstructionError(f"not a capture folder or JSON capture file: {capture_path}")
+    # A folder, or a capture file (transforms.json, capture.json, .r3d...): the worker reads
+    # both, and says what it looked for when it is neither.
     if not capture_path.exists():
         raise ReconstructionError(f"capture folder not found: {capture_path}")
     output_str = bpy.path.abspath(output or settings.output_dir).strip()

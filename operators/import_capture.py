@@ -170,8 +170,8 @@ def _status(context: bpy.types.Context, text: str | None) -> None:
 
 
 def file_handler_class():
-    """A FileHandler (Blender 4.1+) so that transforms.json / capture.json can be dropped on the
-    3-D view or the Outliner."""
+    """A FileHandler (Blender 4.1+) so that transforms.json / capture.json / .r3d files can be
+    dropped on the 3-D view or the Outliner."""
     if not hasattr(bpy.types, "FileHandler"):
         return None
 
@@ -179,7 +179,7 @@ def file_handler_class():
         bl_idname = "AIRPLANES_FH_import_capture"
         bl_label = "Posed Capture (AirPlanes)"
         bl_import_operator = AIRPLANES_OT_import_capture.bl_idname
-        bl_file_extensions = ".json"
+        bl_file_extensions = ".json;.r3d"  # JSON captures and Record3D exports
 
         @classmethod
         def poll_drop(cls, context: bpy.types.Context) -> bool:

@@ -130,6 +130,7 @@ def test_drop_works_in_the_3d_view_and_the_outliner(ns_capture, kind, counts):
     if not hasattr(bpy.types, "FileHandler"):
         pytest.skip("FileHandler needs Blender 4.1+")
     handler = bpy.types.FileHandler.bl_rna_get_subclass_py("AIRPLANES_FH_import_capture")
+    assert {".json", ".r3d"} <= set(handler.bl_file_extensions.split(";"))
     window, other = _area("PROPERTIES")
     with bpy.context.temp_override(window=window, area=other):
         assert not handler.poll_drop(bpy.context)
