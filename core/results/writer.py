@@ -59,12 +59,16 @@ class OutputLock:
             raise OutputError(f"{self.out_dir}: cannot create the lock file {self.path} "
                               f"({exc.strerror}); choose a folder you can write to") from None
         if not _try_lock(fd):
-            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            holder = _read_pid(fd)
             os.close(fd)
             raise OutputError(f"{self.out_dir}: another run (pid {holder}) is writing this "
                               "result folder; wait for it to finish or choose another --out")
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode("ascii"), 0)
+        try:  # who holds it, for the message a second run prints
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.write(fd, str(os.getpid()).encode("ascii"))
+        except OSError:
+            pass
         self._fd = fd
         return self
 
@@ -74,6 +78,14 @@ class OutputLock:
             self._fd = None
 
 
+def _read_pid(fd: int) -> str:
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        return os.read(fd, 32).decode("ascii", "replace").strip() or "?"
+    except OSError:  # Windows: the holder's locked byte cannot be read
+        return "?"
+
+
 def _try_lock(fd: int) -> bool:
     try:
         import fcntl
@@ -81,6 +93,7 @@ def _try_lock(fd: int) -> bool:
         import msvcrt
 
         try:
+            os.lseek(fd, 0, os.SEEK_SET)
             msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
             return True
         except OSError:

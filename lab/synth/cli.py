@@ -27,34 +27,48 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _ranged(kind: type, low: float, high: float):
+    """An argparse type: a ``kind`` number from ``low`` to ``high``, refused at parse time."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"a number expected, got {text!r}") from None
+        if not low <= value <= high:  # also refuses nan
+            raise argparse.ArgumentTypeError(f"must be from {low} to {high}, not {text}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m lab synth", description=__doc__.split("\n\n")[1])
     p.add_argument("out", help="scene folder to write (replaced if it holds an earlier scene)")
-    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--seed", type=_ranged(int, 0, 2**32 - 1), required=True)
     p.add_argument("--preset", choices=PRESETS, default="default",
                    help="room recipe; default picks one at random by seed")
     p.add_argument("--depth-noise", action="store_true",
                    help="Kinect-like sensor noise on the capture's depth (clean depth in "
                         "gt/depth_clean)")
-    p.add_argument("--frames", type=int, default=60, help="number of frames (40-120 suggested)")
+    p.add_argument("--frames", type=_ranged(int, 2, 2000), default=60,
+                   help="number of frames, 2 to 2000 (40-120 suggested)")
     p.add_argument("--size", type=_size, default=(320, 240),
                    help="image size WxH (default 320x240)")
-    p.add_argument("--samples", type=int, default=8,
+    p.add_argument("--samples", type=_ranged(int, 1, 4096), default=8,
                    help="Cycles samples per pixel, denoised with OpenImageDenoise (default 8)")
     p.add_argument("--renderer", choices=RENDERERS, default="cycles",
                    help="cycles (bpy, CPU) or raster (numpy shading, no bpy, ~10x faster)")
     p.add_argument("--color-format", choices=("png", "jpg"), default="png")
-    p.add_argument("--gt-spacing", type=float, default=0.02,
-                   help="ground-truth mesh vertex spacing (m)")
-    p.add_argument("--threads", type=int, default=2, help="Cycles CPU threads (default 2)")
+    p.add_argument("--gt-spacing", type=_ranged(float, 0.002, 0.5), default=0.02,
+                   help="ground-truth mesh vertex spacing (m, 0.002 to 0.5)")
+    p.add_argument("--threads", type=_ranged(int, 1, 256), default=2,
+                   help="Cycles CPU threads, 1 to 256 (default 2)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    if not 2 <= args.frames <= 2000:
-        print("error: --frames must be between 2 and 2000", file=sys.stderr)
-        return 2
 
     def progress(fraction: float, message: str) -> None:
         print(f"[{fraction * 100:5.1f}%] {message}", file=sys.stderr, flush=True)

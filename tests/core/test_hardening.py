@@ -62,3 +62,17 @@ def test_synth_regenerating_keeps_files_it_did_not_write(tmp_path):
     assert set(report["files"]) <= {p.relative_to(out).as_posix() for p in out.rglob("*")
                                     if p.is_file()}
     assert json.loads((out / "gt" / "report.json").read_text())["seed"] == 2
+
+
+def test_synth_flags_are_range_checked_at_parse_time(tmp_path, capsys):
+    import pytest
+
+    from lab.synth.cli import main as synth_main
+
+    for flag, value in [("--threads", "0"), ("--samples", "-1"), ("--frames", "1"),
+                        ("--gt-spacing", "nan"), ("--seed", "-3")]:
+        argv = [str(tmp_path / "s"), "--seed", "1", flag, value]
+        with pytest.raises(SystemExit) as stop:
+            synth_main(argv)
+        assert stop.value.code == 2 and f"argument {flag}: " in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
