@@ -3,9 +3,11 @@
 Runs the multi-view stereo (core/depth/mvs) on each capture's keyframes from its colour images alone
 and scores the depth against the capture's own depth images (``gt/depth_clean`` when a synthetic
 scene's depth is noisy): AbsRel, delta < 1.25, delta < 1.05 on every valid pixel and on the pixels
-the confidence mask keeps, and the fraction it keeps. ``--align`` also measures the shift between
-the depth images' discontinuities and the colour edges (for captures whose two sensors are not
-registered, e.g. 7-Scenes) and the error that shift alone causes. Exit codes: 0 scored, 1 a capture
+the confidence mask keeps, and the fraction it keeps; then (``--completion on``, the default) the
+planar completion's depth, over all pixels and split by source (stereo, completed). ``--align``
+also measures the shift between the depth images' discontinuities and the colour edges (for
+captures whose two sensors are not registered, e.g. 7-Scenes) and the error that shift alone
+causes. Exit codes: 0 scored, 1 a capture
 failed, 2 bad command line.
 """
 
@@ -21,7 +23,7 @@ import numpy as np
 
 from core.errors import AirPlanesError
 
-from .depth import depth_metrics, pooled
+from .depth import depth_errors, depth_metrics, pooled
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     p.add_argument("--align", action="store_true",
                    help="also measure the depth-to-colour edge misalignment and its error")
+    p.add_argument("--completion", choices=("on", "off"), default="on",
+                   help="also score the planar completion (core/depth/completion), split by "
+                        "source (default on)")
     p.add_argument("--json", metavar="OUT", help="write every scene's metrics here")
     return p
 
@@ -66,12 +71,14 @@ def evaluate_capture(path: str, args) -> dict:
 
     capture = read_capture(path)
     keep = select_keyframes(capture.poses(), max_keyframes=args.max_keyframes)
-    result, _, size = capture_mvs(capture, keep, args.width, args.device)
+    result, Ks, size = capture_mvs(capture, keep, args.width, args.device)
     gt = ground_truth(capture, keep, size)
     row = {"capture": str(path), "keyframes": len(keep), "size": list(size),
            **depth_metrics(result.raw, result.mask, gt, args.max_depth),
            "photometric_only": depth_metrics(result.raw, result.confident, gt, args.max_depth),
            "seconds": result.seconds}
+    if args.completion == "on":
+        row["completion"] = completion_metrics(capture, keep, result, Ks, size, gt, args)
     if args.align:
         from .depth_align import best_shift, shift_depth, shift_error
 
@@ -83,6 +90,42 @@ def evaluate_capture(path: str, args) -> dict:
                             "against_registered": depth_metrics(result.raw, result.mask, registered,
                                                                 args.max_depth)}
     return row
+
+
+def completion_metrics(capture, keep, result, Ks, size, gt, args) -> dict:
+    """The completed depth against ``gt``: over every valid pixel (a pixel without depth is a
+    miss), over the pixels with depth, and per source (stereo, completed); the share of valid
+    pixels each covers, and the completion's seconds."""
+    from core.depth.completion import COMPLETED, STEREO
+    from core.depth.keyframes import complete_keyframes
+
+    done = complete_keyframes(capture, keep, result.depths, Ks, capture.poses()[keep], size,
+                              args.device)
+    valid = (gt > 0) & (gt <= args.max_depth) & np.isfinite(gt)
+    parts = {"all": valid, "with_depth": valid & (done.source > 0),
+             "stereo": valid & (done.source == STEREO),
+             "completed": valid & (done.source == COMPLETED)}
+    n = max(int(valid.sum()), 1)
+    return {**{k: {**depth_errors(done.depths, gt, m), "share": float(m.sum() / n)}
+               for k, m in parts.items()}, "seconds": done.seconds}
+
+
+def fmt_completion(c: dict) -> str:
+    return " | ".join(f"{k} {c[k]['share']:.3f} of pixels, AbsRel {c[k]['abs_rel']:.3f}, "
+                      f"d<1.05 {c[k]['delta_1.05']:.3f}"
+                      for k in ("with_depth", "stereo", "completed", "all"))
+
+
+def pooled_completion(rows: list[dict]) -> dict:
+    """Pixel-weighted means of the completion metrics of several captures."""
+    out = {}
+    for k in ("all", "with_depth", "stereo", "completed"):
+        w = np.array([r["completion"][k]["pixels"] for r in rows], float)
+        n_all = np.array([r["completion"]["all"]["pixels"] for r in rows], float)
+        out[k] = {m: float(np.nansum([r["completion"][k][m] * wi for r, wi in zip(rows, w)])
+                           / max(w.sum(), 1)) for m in ("abs_rel", "delta_1.25", "delta_1.05")}
+        out[k].update(pixels=int(w.sum()), share=float(w.sum() / max(n_all.sum(), 1)))
+    return out
 
 
 def fmt(m: dict) -> str:
@@ -106,6 +149,9 @@ def main(argv: list[str]) -> int:
         rows.append(row)
         print(f"{Path(path).name} | {row['keyframes']} | {fmt(row)} | "
               f"{row['seconds']['per_keyframe']:.2f}", flush=True)
+        if "completion" in row:
+            print(f"  with planar completion ({row['completion']['seconds']['per_keyframe']:.2f} "
+                  f"s/keyframe): {fmt_completion(row['completion'])}", flush=True)
         if "alignment" in row:
             al = row["alignment"]
             print(f"  depth-to-colour shift {al['shift_px']} px at width {al['width']}; that shift "
@@ -116,6 +162,9 @@ def main(argv: list[str]) -> int:
         n_key = sum(r["keyframes"] for r in rows)
         median = np.median([r["seconds"]["per_keyframe"] for r in rows])
         print(f"pooled ({len(rows)} captures) | {n_key} | {fmt(total)} | {median:.2f} (median)")
+        if all("completion" in r for r in rows):
+            total["completion"] = pooled_completion(rows)
+            print(f"  pooled with planar completion: {fmt_completion(total['completion'])}")
         if args.json:
             Path(args.json).write_text(json.dumps({"pooled": total, "captures": rows}, indent=1))
     return 1 if failed else 0

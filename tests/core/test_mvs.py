@@ -173,12 +173,45 @@ def test_worker_mvs_on_a_capture_without_depth(repo_root, scene, tmp_path):
     assert report["config"]["depth"] == "auto"
     assert report["substage_seconds"]["mvs"]["size"] == [128, 96]
     planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
-    wall = [p for p in planes
-            if abs(p["normal"][2]) > 0.99 and abs(abs(p["offset"]) - WALL_Z) < 0.05]
-    assert len(wall) == 1
+    facing = [p for p in planes if abs(p["normal"][2]) > 0.99]
+    wall = [p for p in facing if abs(abs(p["offset"]) - WALL_Z) < 0.05]
+    # the wall, in one or (the completed flat part cut off by a gap) two planes, nothing else
+    assert 1 <= len(wall) <= 2 and len(wall) == len(facing)
+    sources = report["depth_sources"]  # planar completion is on by default for stereo depth
+    assert sum(sources.values()) == len(report["keyframes"]) * 128 * 96
+    assert sources["stereo"] > 0 and sources["completed"] > 0
+    assert report["substage_seconds"]["mvs"]["completion"]["per_keyframe"] > 0
     proc, last = worker(repo_root, capture, tmp_path / "bad", "--depth", "sensor")
     assert proc.returncode == 1 and "--depth sensor" in last["message"]
     assert "frame-000000 has no depth" in last["message"]
+
+
+def test_worker_depth_completion_off_keeps_stereo_only(repo_root, scene, tmp_path):
+    capture = write_capture(tmp_path / "rgb", scene, with_depth=False)
+    proc, last = worker(repo_root, capture, tmp_path / "out", "--method", "geometry",
+                        "--depth-completion", "off")
+    assert proc.returncode == 0, proc.stderr[-2000:] + str(last)
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["depth_sources"]["completed"] == 0 and report["depth_sources"]["stereo"] > 0
+    assert "completion" not in report["substage_seconds"]["mvs"]
+
+
+@pytest.mark.parametrize("case", ["no texture", "no baseline"])
+def test_worker_refuses_a_capture_stereo_cannot_see(repo_root, scene, tmp_path, case):
+    images, depths, P = scene
+    if case == "no texture":
+        images = np.full_like(images, 0.5)
+    else:
+        P = np.repeat(P[3:4], len(P), 0)
+    capture = write_capture(tmp_path / "rgb", (images, depths, P), with_depth=False)
+    proc, last = worker(repo_root, capture, tmp_path / "out", "--method", "geometry")
+    assert proc.returncode == 1 and last["type"] == "error"
+    assert "no confident depth in" in last["message"] and str(capture) in last["message"]
+    n = 1 if case == "no baseline" else len(P)
+    assert f"in {n} of {n} keyframes" in last["message"]
+    if case == "no baseline":
+        assert "baseline" in last["message"]
+    assert not (tmp_path / "out").exists()
 
 
 def test_worker_depth_mvs_ignores_the_depth_files(repo_root, scene, tmp_path):
