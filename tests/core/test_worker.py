@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from core.results.ply import read_ply
+from core.results.writer import MANIFEST
 from tests.box_room import PLANES
 
 
@@ -124,7 +125,9 @@ def test_planar_mesh_lies_on_its_planes(box_room_result):
     report = json.loads((out / "report.json").read_text())
     assert report["complete"] and set(report["stage_seconds"]) >= {"fusion", "grouping"}
     assert sorted(p.name for p in out.iterdir()) == [
-        "mesh.ply", "planar_mesh.ply", "planes.json", "report.json"]
+        MANIFEST, "mesh.ply", "planar_mesh.ply", "planes.json", "report.json"]
+    manifest = json.loads((out / MANIFEST).read_text())["files"]  # the sizes as committed
+    assert manifest == {p.name: p.stat().st_size for p in out.iterdir() if p.name != MANIFEST}
 
 
 def test_deterministic(repo_root, box_room_capture, box_room_result, tmp_path):
