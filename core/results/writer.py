@@ -253,6 +253,16 @@ def recover(out_dir: str | os.PathLike) -> list[str]:
     return done
 
 
+def clean_after_kill(out_dir: str | os.PathLike) -> list[str]:
+    """For a supervisor whose worker was killed (SIGKILL): :func:`recover` ``out_dir`` now, under
+    its lock, rather than at the next run; nothing when another run holds the lock."""
+    try:
+        with OutputLock(out_dir):
+            return recover(out_dir)
+    except OutputError:
+        return []
+
+
 def _restore_foreign(stale: Path, out_dir: Path) -> list[str]:
     """Move entries a killed commit had carried into ``stale`` back into ``out_dir``."""
     listed = _manifest_names(stale)

@@ -11,7 +11,7 @@ import pytest
 from core.errors import OutputError
 from core.progress import Progress
 from core.results.ply import read_ply, write_ply
-from core.results.writer import MANIFEST, ResultWriter, recover
+from core.results.writer import MANIFEST, ResultWriter, clean_after_kill, recover
 
 
 def test_ply_round_trip(tmp_path):
@@ -109,6 +109,16 @@ def test_recover_puts_back_what_a_killed_commit_had_moved(tmp_path):
         w.abort()
     assert (out / "notes.txt").read_text() == "mine" and (out / "planes.json").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == [".out.lock", "out"]
+
+
+def test_clean_after_kill_waits_for_no_one_and_leaves_a_held_folder_alone(tmp_path):
+    out = _old_result(tmp_path / "out")
+    (tmp_path / ".out.staging-dead").mkdir()
+    with ResultWriter(out) as running:  # a live run holds the lock: its staging is not stale
+        assert clean_after_kill(out) == [] and running.staging.exists()
+        running.abort()
+    (tmp_path / ".out.staging-dead").mkdir()
+    assert clean_after_kill(out) == ["removed .out.staging-dead"]
 
 
 def test_recover_restores_the_old_folder_moved_aside(tmp_path):
