@@ -41,7 +41,7 @@ def run_speed(scene: Path, out: Path, *extra: str) -> subprocess.CompletedProces
 
 
 def test_speed_end_to_end_without_peer(scene, tmp_path):
-    proc = run_speed(scene, tmp_path / "out")
+    proc = run_speed(scene, tmp_path / "out", "--sections", "tsdf,stages,quality,offline,scaling")
     assert proc.returncode == 0, proc.stderr
     assert "Open3D rows skipped: no --peer-python given" in proc.stderr
     result = json.loads((tmp_path / "out" / "speed.json").read_text())
@@ -65,20 +65,28 @@ def test_speed_end_to_end_without_peer(scene, tmp_path):
         assert row["peak_total_mib"] > 0 and row["seconds"]["fusion"] > 0
     assert "error" not in result["offline"], result["offline"]
     assert result["offline"]["counts"]["keyframes"] <= 4
-    online = result["online"]
+    md = (tmp_path / "out" / "speed.md").read_text()
+    assert md == proc.stdout
+    for title in ("## TSDF fusion", "## Stages alone", "## Grouping speed and quality",
+                  "## Scaling", "## Whole offline reconstruction"):
+        assert title in md
+    png = cv2.imread(str(tmp_path / "out" / "speed-scaling.png"))
+    assert png is not None and png.shape[0] > 100 and png.shape[1] > 2 * png.shape[0]
+
+
+def test_online_section_before_and_now(scene, tmp_path):
+    """The online section: the three variants' per-keyframe stage times and wall times."""
+    proc = run_speed(scene, tmp_path / "out", "--sections", "online")
+    assert proc.returncode == 0, proc.stderr
+    online = json.loads((tmp_path / "out" / "speed.json").read_text())["online"]
     assert 1 <= online["keyframes"] <= 5
     assert set(online["variants"]) == {"before", "pairs", "product"}
     for name, summary in online["variants"].items():
         assert summary["mlp"]["median_ms"] > 0 and summary["wall"]["median_ms"] > 0, name
-        assert summary["mesh"]["p95_ms"] > 0  # a planes update every 5 keyframes
+        assert summary["mesh"]["p95_ms"] > 0  # the last block ends with a planes update
+        assert online["planes"][name] >= 0
     assert online["variants"]["before"]["wait"]["p95_ms"] < 1  # nothing to wait for before
-    md = (tmp_path / "out" / "speed.md").read_text()
-    assert md == proc.stdout
-    for title in ("## TSDF fusion", "## Stages alone", "## Grouping speed and quality",
-                  "## Scaling", "## Whole offline reconstruction", "## Online mode"):
-        assert title in md
-    png = cv2.imread(str(tmp_path / "out" / "speed-scaling.png"))
-    assert png is not None and png.shape[0] > 100 and png.shape[1] > 2 * png.shape[0]
+    assert "## Online mode per keyframe" in proc.stdout
 
 
 def test_missing_peer_interpreter_is_reported(tmp_path):
