@@ -1,13 +1,13 @@
 """Filling one keyframe's unconfident pixels from the planes of its segments.
 
-An unconfident pixel takes the plane of its nearest confident pixel (image distance) when that
-pixel is an inlier of a plane of the same segment: so a segment that holds two surfaces (a wall
-and the cabinet in front of it, one colour) fills each part from the plane whose support is
-there, and an unconfident pixel whose nearest evidence is an outlier stays empty. A plane fills
-only when its inliers spread over the region it fills (``min_spread`` of the region's standard
-deviation along both of its principal image axes: no extrapolation from a strip along one edge),
-and only pixels the plane is in front of the camera at, within the depth range, and not seen at a
-grazing angle.
+An unconfident pixel takes the plane of the nearest confident pixel of its segment (image
+distance) when that pixel is an inlier of one of the segment's planes: so a segment that holds
+two surfaces (a wall and the cabinet in front of it, one colour) fills each part from the plane
+whose support is there, and an unconfident pixel whose nearest evidence is an outlier stays
+empty. A plane fills only when its inliers spread over the region it fills (``min_spread`` of the
+region's standard deviation along both of its principal image axes: no extrapolation from a
+strip along one edge), and only pixels the plane is in front of the camera at, within the depth
+range, and not seen at a grazing angle.
 """
 
 from __future__ import annotations
@@ -29,6 +29,32 @@ def nearest_confident(confident: np.ndarray) -> np.ndarray:
     lookup = np.zeros(int(labels.max()) + 1, np.int64)
     lookup[labels[confident]] = np.flatnonzero(confident.ravel())
     return lookup[labels]
+
+
+def nearest_confident_in_segment(confident: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """(H, W) flat index of each pixel's nearest ``confident`` pixel of its own segment (-1 if
+    the segment has none): one distance transform per segment, over its bounding box."""
+    h, w = confident.shape
+    out = np.full((h, w), -1, np.int64)
+    labels = segments.ravel()
+    n = int(labels.max()) + 1
+    has = np.bincount(labels[confident.ravel()], minlength=n) > 0
+    rows, cols = np.divmod(np.arange(h * w), w)
+    lo_r = np.full(n, h)
+    np.minimum.at(lo_r, labels, rows)
+    hi_r = np.zeros(n, np.int64)
+    np.maximum.at(hi_r, labels, rows)
+    lo_c = np.full(n, w)
+    np.minimum.at(lo_c, labels, cols)
+    hi_c = np.zeros(n, np.int64)
+    np.maximum.at(hi_c, labels, cols)
+    for s in np.flatnonzero(has):  # one C distance transform per segment (tens per keyframe)
+        r0, r1, c0, c1 = lo_r[s], hi_r[s] + 1, lo_c[s], hi_c[s] + 1
+        inside = segments[r0:r1, c0:c1] == s
+        local = nearest_confident(confident[r0:r1, c0:c1] & inside)
+        lr, lc = np.divmod(local, c1 - c0)
+        out[r0:r1, c0:c1][inside] = ((lr + r0) * w + lc + c0)[inside]
+    return out
 
 
 def _spread_ok(plane: np.ndarray, inl_plane: np.ndarray, u, v, ui, vi, n: int,
@@ -65,8 +91,8 @@ def fill_keyframe(depth: np.ndarray, segments: np.ndarray, planes: SegmentPlanes
         return out, owner
     plane_at = np.full(h * w, -1, np.int64)
     plane_at[conf_index] = planes.point_plane
-    near = nearest_confident(confident).ravel()
-    cand = plane_at[near]
+    near = nearest_confident_in_segment(confident, segments).ravel()
+    cand = np.where(near >= 0, plane_at[np.maximum(near, 0)], -1)
     flat_seg = segments.ravel()
     cand = np.where((~confident.ravel()) & (cand >= 0), cand, -1)
     cand[cand >= 0] = np.where(planes.segment[cand[cand >= 0]] == flat_seg[cand >= 0],
