@@ -133,12 +133,19 @@ def _stop_group(proc: subprocess.Popen):
     return None, signal.SIGKILL
 
 
-def _remove_new_staging(out: Path, before: set[str]) -> None:
-    """Staging folders a killed worker left in ``out`` (the writer's hidden ``.staging-*``)."""
-    if out.is_dir():
-        for p in out.iterdir():
-            if p.name.startswith(".staging") and p.name not in before:
-                shutil.rmtree(p, ignore_errors=True)
+def _staging(out: Path) -> list[Path]:
+    """Staging folders of a result writer for ``out``: hidden ``.staging*`` inside it, or
+    ``.<name>.staging*`` beside it."""
+    inside = list(out.glob(".staging*")) if out.is_dir() else []
+    beside = list(out.parent.glob(f".{out.name}.staging*")) if out.parent.is_dir() else []
+    return inside + beside
+
+
+def _remove_new_staging(out: Path, before: set[Path]) -> None:
+    """Staging folders a killed worker left (not those that were there before it started)."""
+    for p in _staging(out):
+        if p not in before:
+            shutil.rmtree(p, ignore_errors=True)
 
 
 def run_job(capture: Path, name: str, out: Path, config_argv: list[str], *,
@@ -148,7 +155,7 @@ def run_job(capture: Path, name: str, out: Path, config_argv: list[str], *,
     """Reconstruct ``capture`` into ``out`` in a worker subprocess; never raises for what the
     worker does (crash, bad capture, timeout, cancel): the outcome says it."""
     out = Path(out)
-    before = {p.name for p in out.iterdir()} if out.is_dir() else set()
+    before = set(_staging(out))
     argv = worker_argv(Path(capture), out, config_argv, python)
     row = Outcome(str(capture), name, str(out), "failed", estimated_memory=estimate)
     t0 = time.monotonic()

@@ -210,3 +210,18 @@ def test_same_command_joins_an_existing_ray_cluster(repo_root, captures, tmp_pat
     finally:
         cluster.stdin.close()
         cluster.wait(timeout=120)
+
+
+def test_a_killed_workers_staging_is_removed_and_older_ones_kept(tmp_path):
+    from core.batch.job import _remove_new_staging, _staging
+
+    out = tmp_path / "room"
+    out.mkdir()
+    (tmp_path / ".room.staging-old").mkdir()
+    before = set(_staging(out))
+    for p in (tmp_path / ".room.staging-new", out / ".staging-x", tmp_path / ".other.staging"):
+        p.mkdir()
+    _remove_new_staging(out, before)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.staging", ".room.staging-old",
+                                                          "room"]
+    assert not list(out.iterdir())
