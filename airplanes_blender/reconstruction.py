@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import atexit
 import os
-import shutil
 import tempfile
 from pathlib import Path
 
 import bpy
 
+from ..core.results.writer import clean_after_kill
 from . import ADDON_ID
 from .job_runner import JobResult, WorkerJob, WorkerMessage
 from .live_update import LivePlanes
@@ -159,15 +159,11 @@ def finish(settings: AirPlanesSettings, job: WorkerJob) -> JobResult:
 
 
 def remove_staging(out_dir: str) -> None:
-    """Remove the worker's hidden staging folders from ``out_dir``.
-
-    The worker removes its own on failure or SIGTERM; one killed outright (SIGKILL after the
-    grace period, a crash) cannot, and its half-written files must not linger."""
-    if not out_dir or not os.path.isdir(out_dir):
-        return
-    for entry in os.scandir(out_dir):
-        if entry.is_dir() and entry.name.startswith(".staging-"):
-            shutil.rmtree(entry.path, ignore_errors=True)
+    """Repair what a killed worker left of ``out_dir`` (its staging folder beside it, entries it
+    had moved): the worker cleans up on failure or SIGTERM, one killed outright (SIGKILL after
+    the grace period, a crash) cannot, and its half-written files must not linger."""
+    if out_dir and os.path.isdir(os.path.dirname(os.path.abspath(out_dir))):
+        clean_after_kill(out_dir)
 
 
 def summary_text(result: JobResult, planes: int) -> str:

@@ -92,7 +92,7 @@ def estimate_volume_bytes(dims, n_features: int = 0) -> int:
     extraction the dense TSDF and weight copies (8), one dense feature channel or keep mask (4)
     and boolean masks (8); plus 64 MiB of per-frame working memory.
     """
-    n = int(np.prod([int(d) for d in dims]))
+    n = math.prod(int(d) for d in dims)  # Python ints: no int64 wrap on absurd volumes
     return n * (28 + 4 * int(n_features)) + 64 * 2**20
 
 
@@ -586,7 +586,7 @@ def _check_budget(dims, n_features: int, params: TSDFParams) -> None:
     budget = int(params.memory_budget_bytes)
     if need <= budget:
         return
-    n = int(np.prod(dims))
+    n = math.prod(int(d) for d in dims)
     extent = np.asarray(dims, dtype=np.float64) * params.voxel_size
     bv = params.block
     # The smallest voxel size, in whole cm, at which the same box fits the budget.

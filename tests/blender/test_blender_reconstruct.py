@@ -128,8 +128,9 @@ def test_cancel_stops_the_real_worker(ext, capture, tmp_path, counts):
         time.sleep(0.05)
     assert not _group_alive(job.pid)
     assert not (out / "planes.json").exists()
-    # SIGTERM first: the worker removed its staging folder before it exited.
-    assert not out.exists() or not list(out.glob(".staging-*"))
+    # SIGTERM first: the worker removed its staging folder (beside OUT) before it exited.
+    assert not list(out.parent.glob(f".{out.name}.staging*"))
+    assert not out.exists() or not list(out.glob(".staging*"))
     assert counts() == before
 
 

@@ -89,6 +89,7 @@ def test_interrupted_batch_then_rerun_redoes_only_the_unfinished(repo_root, capt
     assert got["b"]["status"] == "failed" and got["b"]["error"].startswith("cancelled")
     assert not (out / "b" / "report.json").exists()  # nothing half-written
     assert not (out / "b").exists() or not list((out / "b").glob(".staging*"))
+    assert not list(out.glob(".b.staging*"))  # the writer stages beside the result folder
 
     again = batch(repo_root, captures["a"], captures["b"], "--out", out, "--workers", "1",
                   *GEOMETRY)
