@@ -21,11 +21,10 @@ from ..airplanes_blender import cameras, reconstruction
 from ..airplanes_blender.cameras import CaptureImportError
 from ..airplanes_blender.job_runner import WorkerJob
 from ..airplanes_blender.preferences import worker_python
+from .job_timer import JobTimer
 
-TIMER_S = 0.2
 
-
-class AIRPLANES_OT_import_capture(bpy.types.Operator):
+class AIRPLANES_OT_import_capture(JobTimer, bpy.types.Operator):
     """Import a posed capture as cameras that see what its images show"""
 
     bl_idname = "airplanes.import_capture"
@@ -50,7 +49,6 @@ class AIRPLANES_OT_import_capture(bpy.types.Operator):
 
     _job: WorkerJob | None = None
     _capture = ""
-    _timer = None
     _t0 = 0.0
 
     def _capture_path(self) -> str:
@@ -105,15 +103,11 @@ class AIRPLANES_OT_import_capture(bpy.types.Operator):
             return {"CANCELLED"}
         reconstruction.register_job(self._job)
         self._t0 = time.monotonic()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(TIMER_S, window=context.window)
-        wm.modal_handler_add(self)
+        self.start_timer(context)
         return {"RUNNING_MODAL"}
 
     def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-        elif event.type != "TIMER":
+        if not self.job_tick(event):
             return {"PASS_THROUGH"}
         self._job.poll()
         if self._job.result is None:
@@ -135,9 +129,7 @@ class AIRPLANES_OT_import_capture(bpy.types.Operator):
         self._stop(context)
 
     def _stop(self, context: bpy.types.Context) -> None:
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
+        self.stop_timer(context)
         reconstruction.forget_job(self._job)
         _status(context, None)
 

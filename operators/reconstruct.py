@@ -17,11 +17,10 @@ import bpy
 from ..airplanes_blender import cameras, reconstruction
 from ..airplanes_blender.job_runner import JobResult, WorkerJob
 from ..airplanes_blender.properties import settings as scene_settings
+from .job_timer import JobTimer
 
-TIMER_S = 0.2
 
-
-class AIRPLANES_OT_reconstruct(bpy.types.Operator):
+class AIRPLANES_OT_reconstruct(JobTimer, bpy.types.Operator):
     """Reconstruct planes from the capture in a separate worker process and import them"""
 
     bl_idname = "airplanes.reconstruct"
@@ -40,7 +39,6 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
     _job: WorkerJob | None = None
     _capture: Path | None = None
     _out: Path | None = None
-    _timer = None
     _scene_name = ""
 
     @classmethod
@@ -74,16 +72,12 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
             return self.execute(context)
         if not self._start(context):
             return {"CANCELLED"}
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(TIMER_S, window=context.window)
-        wm.modal_handler_add(self)
+        self.start_timer(context)
         self._show_status(context)
         return {"RUNNING_MODAL"}
 
     def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-        elif event.type != "TIMER":
+        if not self.job_tick(event):
             return {"PASS_THROUGH"}  # Blender stays usable while the worker runs
         messages = self._job.poll()
         settings = self._settings()
@@ -120,9 +114,7 @@ class AIRPLANES_OT_reconstruct(bpy.types.Operator):
         _redraw_panels(context)
 
     def _stop_modal(self, context: bpy.types.Context) -> None:
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
+        self.stop_timer(context)
         if context.workspace is not None:
             context.workspace.status_text_set(None)
         _redraw_panels(context)

@@ -20,11 +20,10 @@ from ..airplanes_blender.worker_setup import (
     folder_size,
     start_check,
 )
+from .job_timer import JobTimer
 
-TIMER_S = 0.25
 
-
-class AIRPLANES_OT_setup_worker(bpy.types.Operator):
+class AIRPLANES_OT_setup_worker(JobTimer, bpy.types.Operator):
     """Create the worker's Python environment in the extension's user folder and install torch,
     numpy, scikit-image, scipy and OpenCV into it (downloads; needs online access)"""
 
@@ -33,7 +32,6 @@ class AIRPLANES_OT_setup_worker(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     _job: SetupJob | None = None
-    _timer = None
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
@@ -61,15 +59,11 @@ class AIRPLANES_OT_setup_worker(bpy.types.Operator):
             return self.execute(context)
         if not self._start(context):
             return {"CANCELLED"}
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(TIMER_S, window=context.window)
-        wm.modal_handler_add(self)
+        self.start_timer(context)
         return {"RUNNING_MODAL"}
 
     def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-        elif event.type != "TIMER":
+        if not self.job_tick(event):
             return {"PASS_THROUGH"}
         self._job.poll()
         if self._job.result is None:
@@ -85,9 +79,7 @@ class AIRPLANES_OT_setup_worker(bpy.types.Operator):
         self._stop(context)
 
     def _stop(self, context: bpy.types.Context) -> None:
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
+        self.stop_timer(context)
         _status(context, None)
 
     def _finish(self, context: bpy.types.Context) -> set[str]:
@@ -123,7 +115,7 @@ class AIRPLANES_OT_cancel_setup(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class AIRPLANES_OT_check_worker(bpy.types.Operator):
+class AIRPLANES_OT_check_worker(JobTimer, bpy.types.Operator):
     """Run the worker's Python and report the versions of what it imports, its torch device
     and anything missing"""
 
@@ -133,7 +125,6 @@ class AIRPLANES_OT_check_worker(bpy.types.Operator):
 
     _job: WorkerJob | None = None
     _python = ""
-    _timer = None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         return self._report(prefs.check(context))
@@ -147,16 +138,12 @@ class AIRPLANES_OT_check_worker(bpy.types.Operator):
         if isinstance(job, WorkerReport):
             return self._report(prefs.remember(self._python, job))
         self._job = job
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(TIMER_S, window=context.window)
-        wm.modal_handler_add(self)
+        self.start_timer(context)
         _status(context, f"AirPlanes: checking the worker {self._python}    (Esc to cancel)")
         return {"RUNNING_MODAL"}
 
     def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-        elif event.type != "TIMER":
+        if not self.job_tick(event):
             return {"PASS_THROUGH"}
         self._job.poll()
         if self._job.result is None:
@@ -168,9 +155,7 @@ class AIRPLANES_OT_check_worker(bpy.types.Operator):
     def cancel(self, context: bpy.types.Context) -> None:
         if self._job is not None and self._job.running:
             self._job.cancel()
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
+        self.stop_timer(context)
         _status(context, None)
 
     def _report(self, report: WorkerReport) -> set[str]:
