@@ -190,16 +190,27 @@ def _listing(folder):
     return sorted((p.name, p.stat().st_size) for p in folder.iterdir())
 
 
-def test_texel_over_the_budget_is_refused_and_nothing_changes(repo_root, painted_result,
-                                                                tmp_path):
+def test_texel_out_of_range_is_refused_and_nothing_changes(repo_root, painted_result,
+                                                            tmp_path):
     result = tmp_path / "result"
     shutil.copytree(painted_result, result)
     before = _listing(result)
-    proc, lines = worker(repo_root, "texture", result, "--texel", "0.001")
-    assert proc.returncode == 1
-    assert lines[-1]["type"] == "error" and "--texel" in lines[-1]["message"]
-    assert "budget" in lines[-1]["message"] or "limit" in lines[-1]["message"]
+    proc, _ = worker(repo_root, "texture", result, "--texel", "0.0005")
+    assert proc.returncode == 2 and "--texel" in proc.stderr
     assert _listing(result) == before
+
+
+def test_charts_over_the_budget_are_refused_with_the_texel_that_fits():
+    # The box room fits the budget even at the smallest allowed texel (1 mm), so the budget
+    # check is exercised directly: per-side limit, then the total.
+    from core.errors import MemoryBudgetError
+    from core.texture.charts import check_budget
+
+    with pytest.raises(MemoryBudgetError, match=r"plane 3 .*limit per side; use --texel"):
+        check_budget([(0, 100, 100), (3, 9000, 10)], 0.001, 8192, 60_000_000)
+    with pytest.raises(MemoryBudgetError, match=r"over the budget of 60 M; use --texel"):
+        check_budget([(0, 8000, 8000)], 0.001, 8192, 60_000_000)
+    check_budget([(0, 8000, 7000)], 0.001, 8192, 60_000_000)  # 56 M texels: fits
 
 
 def test_missing_capture_is_named_and_nothing_changes(repo_root, painted_result, tmp_path):
