@@ -5,24 +5,33 @@ Simplify Planes, Close Gaps, Refit and Merge, packing, and a glTF round trip."""
 from __future__ import annotations
 
 import json
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.box_room import write_box_room_capture
-from tests.core.test_texture import repaint, worker
+REPO = Path(__file__).resolve().parents[2]
 
 bpy = pytest.importorskip("bpy")
 
+# The painted box room is written by the worker's interpreter: it needs OpenCV, which the bpy 4.2
+# environment lacks.
+_PAINTED = ("import sys, pathlib; from tests.box_room import write_box_room_capture; "
+            "from tests.core.test_texture import repaint; "
+            "repaint(write_box_room_capture(pathlib.Path(sys.argv[1]), n_frames=16))")
+
 
 @pytest.fixture(scope="module")
-def textured_result(repo_root, tmp_path_factory):
-    root = write_box_room_capture(tmp_path_factory.mktemp("painted") / "capture", n_frames=16)
-    repaint(root)
+def textured_result(worker_python, tmp_path_factory):
+    root = tmp_path_factory.mktemp("painted") / "capture"
+    subprocess.run([worker_python, "-c", _PAINTED, str(root)], cwd=REPO, check=True,
+                   capture_output=True)
     out = tmp_path_factory.mktemp("textured") / "result"
-    proc, lines = worker(repo_root, "reconstruct", root, "--out", out, "--method", "geometry",
-                         "--texture", "--texel", "0.02")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = subprocess.run([worker_python, "-m", "core", "reconstruct", str(root), "--out",
+                           str(out), "--method", "geometry", "--texture", "--texel", "0.02"],
+                          cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return out
 
 
