@@ -25,7 +25,6 @@ from ..config import (
 )
 from ..errors import AirPlanesError
 from ..progress import Progress
-from ..readers.common import outside_paths_allowed
 from ..results.writer import os_error_text
 
 GROUPS = {  # argparse group titles, in the order the help lists them
@@ -129,6 +128,9 @@ def main(argv: list[str]) -> int:
     progress = Progress(weights=_weights(config.online))
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
+        # Imported here: this module's parser also serves the Blender side, which has no OpenCV.
+        from ..readers.common import outside_paths_allowed
+
         if config.online:
             from ..online.pipeline import reconstruct_online as reconstruct
         else:
