@@ -109,27 +109,56 @@ def test_uvs_follow_simplify_close_gaps_refit_and_merge(textured_result, ext):
     assert (index == 1).sum() == wall_faces
 
 
+# glTF export and import back, in a child of this interpreter: the glTF add-on crashes the bpy
+# 4.2 module at interpreter exit (after the checks have passed), so the child reports its checks
+# and leaves with os._exit.
+_GLTF_ROUND_TRIP = """
+import json, os, sys
+import bpy
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+planes = [o for o in bpy.context.scene.objects if "plane_id" in o]
+bpy.ops.object.select_all(action="DESELECT")
+for o in planes:
+    o.select_set(True)
+bpy.context.view_layer.objects.active = planes[0]
+ok = bpy.ops.export_scene.gltf(filepath=sys.argv[2], export_format="GLB", use_selection=True)
+bpy.ops.wm.read_homefile(use_empty=True)
+ok2 = bpy.ops.import_scene.gltf(filepath=sys.argv[2])
+rows = []
+for obj in (o for o in bpy.context.scene.objects if o.type == "MESH"):
+    tree = obj.data.materials[0].node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    links = bsdf.inputs["Base Color"].links
+    src = links[0].from_node if links else None
+    rows.append({"uv_layers": len(obj.data.uv_layers), "image": src is not None
+                 and src.type == "TEX_IMAGE" and src.image is not None
+                 and src.image.size[0] > 1})
+print("GLTF " + json.dumps({"export": sorted(ok), "import": sorted(ok2), "meshes": rows}))
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
 def test_pack_images_and_gltf_round_trip(textured_result, tmp_path):
+    import sys
+
     assert bpy.ops.airplanes.import_result(directory=str(textured_result), texture=True,
                                            pack_images=True) == {"FINISHED"}
     planes = _planes()
     images = {o.data.materials[0].node_tree.nodes["AirPlanes Photo Texture"].image
               for o in planes}
     assert images and all(im.packed_file is not None for im in images)
-    glb = tmp_path / "room.glb"
-    _select(planes)
-    assert bpy.ops.export_scene.gltf(filepath=str(glb), export_format="GLB",
-                                     use_selection=True) == {"FINISHED"}
-    bpy.ops.wm.read_homefile(use_empty=True)
-    assert bpy.ops.import_scene.gltf(filepath=str(glb)) == {"FINISHED"}
-    meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
-    assert len(meshes) == len(planes)
-    for obj in meshes:
-        assert len(obj.data.uv_layers) == 1
-        tree = obj.data.materials[0].node_tree
-        bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
-        src = bsdf.inputs["Base Color"].links[0].from_node
-        assert src.type == "TEX_IMAGE" and src.image is not None and src.image.size[0] > 1
+    blend = tmp_path / "room.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    run = subprocess.run([sys.executable, "-c", _GLTF_ROUND_TRIP, str(blend),
+                          str(tmp_path / "room.glb")], capture_output=True, text=True,
+                         timeout=300)
+    line = next((x for x in run.stdout.splitlines() if x.startswith("GLTF ")), None)
+    assert line is not None, run.stdout[-2000:] + run.stderr[-2000:]
+    got = json.loads(line[5:])
+    assert got["export"] == ["FINISHED"] and got["import"] == ["FINISHED"]
+    assert len(got["meshes"]) == len(planes)
+    assert all(m["uv_layers"] == 1 and m["image"] for m in got["meshes"])
 
 
 def test_texture_on_an_untextured_result_is_refused(textured_result, tmp_path):
