@@ -9,26 +9,35 @@ new ones are complete. Prints the worker's JSON lines (core/progress.py); exit 0
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
-from ..config import ReconstructionConfig
+from ..config import ReconstructionConfig, check_value, config_fields, field_option, range_text
 from ..errors import AirPlanesError
 from ..progress import Progress
 
 
+def _texel_field() -> dataclasses.Field:
+    """The config field ``texel``: its help, unit and allowed range are the flag's."""
+    return next(f for f in config_fields() if f.name == "texel")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    f = _texel_field()
     p = argparse.ArgumentParser(prog="python -m core texture",
                                 description="Bake photo textures for a result folder's planes.")
     p.add_argument("result", help="result folder written by `python -m core reconstruct`")
     p.add_argument("--texel", type=float, default=None, metavar="M",
-                   help=f"metres per texel (default: the result's, else "
-                        f"{ReconstructionConfig().texel})")
+                   help=f"{field_option(f).help} ({range_text(f)}; default: the result's, "
+                        f"else {ReconstructionConfig().texel:g})")
     return p
 
 
 def main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
-    if args.texel is not None and not 0.001 <= args.texel <= 0.5:
-        build_parser().error(f"--texel {args.texel}: must be within 0.001..0.5 metres")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    problem = "" if args.texel is None else check_value(_texel_field(), args.texel)
+    if problem:
+        parser.error(problem)
     progress = Progress(weights={"texture": 1.0})
     progress.stage("texture", "baking photo textures")
     try:

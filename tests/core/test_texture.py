@@ -200,6 +200,22 @@ def test_texel_out_of_range_is_refused_and_nothing_changes(repo_root, painted_re
     assert _listing(result) == before
 
 
+@pytest.mark.parametrize("side", ["min", "max"])
+def test_texel_flag_takes_its_range_from_the_config_field(tmp_path, capsys, side):
+    """The texture command's --texel is checked by the config field ``texel`` (one source)."""
+    from core.cli.texture import main
+    from core.config import check_value, config_fields, field_option
+
+    f = next(f for f in config_fields() if f.name == "texel")
+    bound = getattr(field_option(f), side)
+    value = bound / 2 if side == "min" else bound * 2
+    with pytest.raises(SystemExit) as exc:
+        main([str(tmp_path), "--texel", str(value)])
+    assert exc.value.code == 2
+    assert check_value(f, value) in capsys.readouterr().err
+    assert check_value(f, bound) == ""  # the bound itself is allowed
+
+
 def test_charts_over_the_budget_are_refused_with_the_texel_that_fits():
     # The box room fits the budget even at the smallest allowed texel (1 mm), so the budget
     # check is exercised directly: per-side limit, then the total.
