@@ -68,6 +68,7 @@ weights.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -404,16 +405,23 @@ class EmbeddingTrainer:
         return loss
 
     # -- evaluation -----------------------------------------------------------------------
-    def embed(self, points) -> np.ndarray:
-        """(V, C) float32 embeddings of world points, evaluated in chunks of ``embed_chunk``."""
+    def snapshot(self) -> EmbeddingMLP:
+        """A copy of the MLP as it is now, for :meth:`embed` in another thread while training
+        goes on (the online planes update)."""
+        return copy.deepcopy(self.model)
+
+    def embed(self, points, model: EmbeddingMLP | None = None) -> np.ndarray:
+        """(V, C) float32 embeddings of world points, evaluated in chunks of ``embed_chunk``,
+        by the trained MLP or by ``model`` (a :meth:`snapshot`)."""
+        model = self.model if model is None else model
         pts = torch.as_tensor(np.asarray(points, np.float32).reshape(-1, 3))
         out = np.empty((len(pts), self.params.out_dim), np.float32)
         step = max(1, int(self.params.embed_chunk))
-        self.model.eval()
+        model.eval()
         with torch.inference_mode():
             for s in range(0, len(pts), step):
-                out[s:s + step] = self.model(pts[s:s + step].to(self.device)).cpu().numpy()
-        self.model.train()
+                out[s:s + step] = model(pts[s:s + step].to(self.device)).cpu().numpy()
+        model.train()
         return out
 
 

@@ -7,11 +7,15 @@ worker thread while the next keyframe is fused and its cues computed (torch, SLI
 numpy release the GIL, so two cores can both work); the MLP sees the same keyframes in the same
 order as without it, so the weights are the same. ``wait`` is the time a keyframe waited for the
 previous one's MLP, ``wall`` the keyframe path's own time (what bounds the keyframe rate).
-Per update (:meth:`OnlineReconstructor.update`, every K keyframes): the mesh re-extracted (while
-the last keyframe's MLP update finishes), embeddings evaluated on its vertices, planes by
-mean-shift with geometry (``core.online.planes``), planarized, ids kept stable by Hungarian
-matching against the last update (``core.online.tracking``). Each step's wall time goes into
-:attr:`timings`.
+Per update (:meth:`OnlineReconstructor.request_update`, every K keyframes): the mesh
+re-extracted, embeddings evaluated on its vertices, planes by mean-shift with geometry
+(``core.online.planes``), planarized, ids kept stable by Hungarian matching against the last
+update (``core.online.tracking``). With ``background_planes`` (the default) all of that runs in a
+planes thread (niceness +``planes_nice``) on a copy of the TSDF and a copy of the MLP as trained up
+to the keyframe that asked (queued behind its MLP update), updates one after another in order, so
+each equals the in-line one while the next keyframes go on; the keyframe path only copies the TSDF
+(it waits only while ``max_queued_updates`` are unfinished). ``latency`` is an update's time from
+request to result. Each step's wall time goes into :attr:`timings` (the asking keyframe's).
 
 TSDF bounds: unknown in advance, so the volume grows (``core.fusion.tsdf.grow_volume``) when a
 frame's back-projected depth reaches beyond it, by ``grow_margin`` metres more than needed so that a
@@ -21,9 +25,12 @@ update (``core.fusion.meshing.extract_mesh`` crops to the observed surface); it 
 
 from __future__ import annotations
 
+import os
+import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -36,7 +43,25 @@ from ..planes.planarize import PlanarResult, planarize
 from .planes import OnlinePlaneParams, online_planes
 from .tracking import correspondence, match_tracks
 
-TIMED = ("read", "fusion", "cues", "mlp", "wait", "mesh", "embed", "clustering")
+TIMED = ("read", "fusion", "cues", "mlp", "wait", "mesh", "embed", "clustering", "latency")
+
+
+def _copy(volume: TSDFVolume | None) -> TSDFVolume | None:
+    """A copy of ``volume`` that later fusion into it leaves alone (its block storage cloned)."""
+    if volume is None:
+        return None
+    return replace(volume, origin=volume.origin.copy(), store=volume.store.clone())
+
+
+def _lower_priority(increment: int) -> None:
+    """Raise the calling thread's niceness by ``increment`` (Linux: per thread); elsewhere, or
+    when not allowed, nothing."""
+    if increment > 0 and hasattr(os, "setpriority") and hasattr(os, "getpriority"):
+        try:
+            tid = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + increment)
+        except OSError:
+            pass
 
 
 @dataclass
@@ -59,6 +84,9 @@ class OnlineReconstructor:
     max_depth: float = 3.0
     grow_margin: float = 1.0  # metres added around a frame that reaches beyond the volume
     overlap_mlp: bool = True  # a keyframe's MLP update runs while the next one is fused and cued
+    background_planes: bool = True  # planes updates in a worker thread, off the keyframe path
+    max_queued_updates: int = 2  # a keyframe waits only while this many updates are unfinished
+    planes_nice: int = 5  # niceness added to the planes thread (Linux): keyframes come first
 
     def __post_init__(self):
         self.volume: TSDFVolume | None = None
@@ -70,6 +98,10 @@ class OnlineReconstructor:
         self.timings: list[dict] = []  # one dict of seconds per keyframe
         self._pool = ThreadPoolExecutor(1) if self.overlap_mlp else None
         self._pending: Future | None = None
+        self._planes_pool = ThreadPoolExecutor(1, initializer=_lower_priority,
+                                               initargs=(self.planes_nice,)
+                                               ) if self.background_planes else None
+        self._updates: list[Future] = []
 
     # -- per keyframe ---------------------------------------------------------------------------
 
@@ -108,12 +140,15 @@ class OnlineReconstructor:
             pending.result()
 
     def close(self) -> None:
-        """Finish the MLP update in flight and stop the worker thread."""
+        """Finish the MLP update and the planes updates in flight and stop the worker threads
+        (re-raising the first error)."""
         try:
             self.wait_mlp()
+            self.wait_updates()
         finally:
-            if self._pool is not None:
-                self._pool.shutdown(wait=True)
+            for pool in (self._pool, self._planes_pool):
+                if pool is not None:
+                    pool.shutdown(wait=True)
 
     def _cue_provider(self, keyframe: int):
         """The provider called as for keyframe ``keyframe`` of the run (compute_cues numbers the
@@ -143,24 +178,72 @@ class OnlineReconstructor:
 
     # -- per update -----------------------------------------------------------------------------
 
-    def update(self) -> Update | None:
-        """Planes of everything fused so far, or None while there is no surface yet. Its
-        timings are added to the last keyframe's."""
+    def request_update(self, then: Callable[[Update | None], object] | None = None) -> Future:
+        """Start a planes update of everything fused so far; a Future of the Update (None while
+        there is no surface yet), or of ``then(update)`` when given (it runs in the same thread).
+
+        With ``background_planes`` the keyframe path only copies the TSDF and queues the work
+        (waiting only while ``max_queued_updates`` are unfinished); the update runs in the planes
+        thread on that copy with the MLP as trained up to this keyframe, updates in order, so
+        each equals the in-line one. Its seconds go into the last keyframe's timings."""
         t = self.timings[-1] if self.timings else {}
-        if self.volume is None:
-            self.wait_mlp()
-            return None
+        t0 = time.perf_counter()
+        model = self._model_after_mlp()
+        if self._planes_pool is None:
+            done: Future = Future()
+            done.set_result(self._planes(self.volume, model, t, t0, then, inline=True))
+            return done
+        self._updates = [f for f in self._updates if not f.done()]
+        while len(self._updates) >= max(1, self.max_queued_updates):
+            self._updates.pop(0).result()
+        t1 = time.perf_counter()
+        future = self._planes_pool.submit(self._planes, _copy(self.volume), model, t, t0, then,
+                                          False)
+        self._updates.append(future)
+        t["wait"] = t.get("wait", 0.0) + t1 - t0  # only while too many updates are unfinished
+        t["wall"] = t.get("wall", 0.0) + time.perf_counter() - t0
+        return future
+
+    def update(self) -> Update | None:
+        """Planes of everything fused so far, or None while there is no surface yet; waits for
+        them (:meth:`request_update`)."""
+        return self.request_update().result()
+
+    def wait_updates(self) -> None:
+        """Wait for every planes update in flight (re-raising the first error)."""
+        pending, self._updates = self._updates, []
+        for future in pending:
+            future.result()
+
+    def _model_after_mlp(self) -> Future:
+        """A Future of a copy of the MLP as trained up to the last keyframe: queued behind its
+        MLP update in the MLP thread, so training on later keyframes does not change it."""
+        if self._pool is not None:
+            return self._pool.submit(self.trainer.snapshot)
+        done: Future = Future()
+        done.set_result(self.trainer.snapshot())
+        return done
+
+    def _planes(self, volume: TSDFVolume | None, model: Future, t: dict, t0: float, then,
+                inline: bool):
+        update = self._planes_of(volume, model, t, inline)
+        t["latency"] = time.perf_counter() - t0
+        return update if then is None else then(update)
+
+    def _planes_of(self, volume: TSDFVolume | None, model: Future, t: dict,
+                   inline: bool) -> Update | None:
         t0 = time.perf_counter()
         try:
-            mesh = extract_mesh(self.volume)  # beside the last keyframe's MLP update
+            if volume is None:
+                raise EmptyResultError("no surface yet")
+            mesh = extract_mesh(volume)  # beside the last keyframe's MLP update
         except EmptyResultError:
-            self.wait_mlp()
+            model.result()
             return None
         tw = time.perf_counter()
-        self.wait_mlp()
+        mlp = model.result()
         t1 = time.perf_counter()
-        t["wait"] = t.get("wait", 0.0) + t1 - tw
-        emb = self.trainer.embed(mesh.vertices)
+        emb = self.trainer.embed(mesh.vertices, mlp)
         t2 = time.perf_counter()
         labels = online_planes(mesh.vertices, mesh.normals, mesh.edges, emb, self.planes)
         tracked = match_tracks(self._tracks, correspondence(self._points, mesh.vertices,
@@ -179,6 +262,8 @@ class OnlineReconstructor:
         self._tracks = np.where(labels >= 0, track_ids[np.maximum(labels, 0)], -1)
         self._next_id = tracked.next_id
         t.update(mesh=tw - t0, embed=t2 - t1, clustering=t3 - t2)
-        t["wall"] = t.get("wall", 0.0) + t3 - t0
+        if inline:  # on the keyframe path: its wait for the MLP and its whole time count there
+            t["wait"] = t.get("wait", 0.0) + t1 - tw
+            t["wall"] = t.get("wall", 0.0) + t3 - t0
         return Update(mesh, emb, labels, track_ids, planar,
                       tracked.changed_fraction if had_planes else None)

@@ -272,3 +272,45 @@ def test_mlp_overlap_gives_the_same_weights_and_planes_as_in_line():
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
     assert np.array_equal(updates[0].labels, updates[1].labels)
     assert np.array_equal(updates[0].embeddings, updates[1].embeddings)
+
+
+def test_background_planes_updates_equal_the_in_line_ones_whenever_they_run():
+    """Planes updates queued in the planes thread and held back until every keyframe has been
+    fused and trained on still see the TSDF and the MLP of their own keyframe: the same labels,
+    ids, embeddings and planarized mesh as updates made in line, and the keyframe path that
+    queued them did none of their work."""
+    from core.cues import make_provider
+    from core.embeddings.mlp import MLPParams
+    from core.online.reconstructor import OnlineReconstructor
+
+    recs = {bg: OnlineReconstructor(TSDFParams(voxel_size=0.08),
+                                    MLPParams(iterations_per_keyframe=2),
+                                    provider=make_provider("default"), background_planes=bg,
+                                    max_queued_updates=8) for bg in (False, True)}
+    gate = threading.Event()
+    futures = {bg: [] for bg in recs}
+    for i, pose in enumerate(camera_path(8)):
+        depth = render_depth(pose)
+        color = np.dstack([(np.clip(depth / 5, 0, 1) * 255).astype(np.uint8)] * 3)
+        for bg, rec in recs.items():
+            rec.add_keyframe(color, depth, K, pose)
+            if i % 2 == 1:
+                hold = bg and not futures[bg]  # the first update blocks the planes thread
+                then = (lambda u: (gate.wait(30), u)[1]) if hold else None
+                futures[bg].append(rec.request_update(then))
+    assert not any(f.done() for f in futures[True])  # all still queued behind the first
+    gate.set()
+    updates = {bg: [f.result(timeout=120) for f in fs] for bg, fs in futures.items()}
+    for rec in recs.values():
+        rec.close()
+    assert len(updates[True]) == 4 and all(u is not None for u in updates[True])
+    for a, b in zip(updates[False], updates[True]):
+        assert np.array_equal(a.labels, b.labels) and np.array_equal(a.track_ids, b.track_ids)
+        assert np.array_equal(a.embeddings, b.embeddings)
+        assert np.array_equal(a.planar.vertices, b.planar.vertices)
+        assert a.changed_fraction == b.changed_fraction
+    for bg, rec in recs.items():
+        for t in rec.timings[1::2]:  # the keyframes that asked for an update
+            planes = t["mesh"] + t["embed"] + t["clustering"]
+            own = t["wall"] - t["fusion"] - t["cues"] - t["wait"]
+            assert (own >= planes) if not bg else (own < planes and t["latency"] >= planes)
