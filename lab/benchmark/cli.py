@@ -4,7 +4,9 @@ For each scene of the split and each method (methods.py): generate the scene var
 lacks it (splits.py), run the worker exactly as the add-on does (``python -m core reconstruct``
 in a subprocess), score its result (lab/evaluate), and finally print a markdown table with the
 paper's columns (means over scenes) plus median seconds per scene and per stage (from each
-result's report.json ``stage_seconds``). ``--json`` writes every per-scene row as well.
+result's report.json ``stage_seconds``), then the per-plane IoU by kind of GT plane (walls, floor,
+doors, posters, furniture tops: lab/evaluate/kinds.py) pooled over the scenes. ``--json`` writes
+every per-scene row as well, rewritten after each row so that an interrupted run keeps its rows.
 
 Exit codes: 0 every run scored, 1 some scene could not be generated, reconstructed or scored (its
 row says why; the table counts it under "failed"), 2 bad command line.
@@ -22,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..evaluate.kinds import format_kind_table, pool_groups
 from .methods import METHODS, Method, resolve
 from .splits import REPO, SPLITS, SceneGenerationError, SceneSpec, default_cache, ensure_scene
 
@@ -132,7 +135,7 @@ def benchmark_row(split: str, spec: SceneSpec, method: Method, args, cache: Path
         row["error"] = f"evaluation failed: {type(exc).__name__}: {exc}"
         return row
     row.update(ok=True, geometry=result["geometry"], segmentation=result["segmentation"],
-               planar=result["planar"], counts=result["counts"],
+               planar=result["planar"], kinds=result.get("kinds"), counts=result["counts"],
                eval_seconds=result["seconds"])
     return row
 
@@ -154,6 +157,7 @@ def summarise(rows: list[dict], methods: list[Method]) -> dict:
             for name, s in r["stage_seconds"].items():
                 stages.setdefault(name, []).append(s)
         entry["median_stage_seconds"] = {k: statistics.median(v) for k, v in stages.items()}
+        entry["kinds"] = pool_groups([r.get("kinds") for r in ok])
         out[m.name] = entry
     return out
 
@@ -180,6 +184,10 @@ def format_tables(summary: dict) -> str:
             st = e["median_stage_seconds"]
             lines.append(f"| {name} | " + " | ".join(_cell(st.get(s), "{:.2f}") for s in stages)
                          + " |")
+    kinds = {name: e["kinds"] for name, e in summary.items() if e.get("kinds")}
+    if kinds:
+        lines += ["", "Per-plane IoU by kind of GT plane (mean over all scenes' planes):", "",
+                  format_kind_table(kinds)]
     return "\n".join(lines)
 
 
@@ -203,6 +211,10 @@ def main(argv: list[str]) -> int:
 
     rows = []
     t0 = time.perf_counter()
+    doc = {"split": args.split, "methods": [m.name for m in methods],
+           "scenes": [s.name for s in specs], "cache": str(cache), "results": str(results),
+           "settings": {"frames": args.frames, "synth_args": synth_args,
+                        "points": args.points, "seed": args.seed}}
     for i, spec in enumerate(specs):
         for method in methods:
             log(f"[{args.split} {i + 1}/{len(specs)}] {spec.name}: {method.name}")
@@ -213,6 +225,8 @@ def main(argv: list[str]) -> int:
             else:
                 log(f"  failed: {row['error']}")
             rows.append(row)
+            if args.json:  # rewritten after every row: an interrupted run keeps the rows done
+                _write_json(args.json, doc, rows, methods, t0, complete=False)
 
     summary = summarise(rows, methods)
     table = format_tables(summary)
@@ -221,13 +235,18 @@ def main(argv: list[str]) -> int:
           + ". Distances in cm, F1 in %; means over scenes.\n")
     print(table)
     if args.json:
-        out = Path(args.json)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        doc = {"split": args.split, "methods": [m.name for m in methods],
-               "scenes": [s.name for s in specs], "cache": str(cache), "results": str(results),
-               "settings": {"frames": args.frames, "synth_args": synth_args,
-                            "points": args.points, "seed": args.seed},
-               "seconds": time.perf_counter() - t0, "summary": summary, "table": table,
-               "rows": rows}
-        out.write_text(json.dumps(doc, indent=2), encoding="utf-8")
+        _write_json(args.json, doc, rows, methods, t0, complete=True)
     return 0 if all(r["ok"] for r in rows) else 1
+
+
+def _write_json(path: str, doc: dict, rows: list[dict], methods: list[Method], t0: float,
+                complete: bool) -> None:
+    """The run's JSON so far (``complete`` false while scenes remain), replaced atomically."""
+    summary = summarise(rows, methods)
+    full = {**doc, "complete": complete, "seconds": time.perf_counter() - t0,
+            "summary": summary, "table": format_tables(summary), "rows": rows}
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".partial")
+    tmp.write_text(json.dumps(full, indent=2), encoding="utf-8")
+    tmp.replace(out)

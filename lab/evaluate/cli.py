@@ -1,7 +1,8 @@
 """``python -m lab evaluate PRED_DIR GT_DIR [--json OUT] [--seed S]``: score one result.
 
-Prints the metrics (distances in cm, precision / recall / F1 in %) and optionally writes them as
-JSON. Exit codes: 0 scored, 1 a folder lacks what the evaluation needs, 2 bad command line.
+Prints the metrics (distances in cm, precision / recall / F1 in %), then the per-plane IoU by kind
+of GT plane (kinds.py), and optionally writes them as JSON. Exit codes: 0 scored, 1 a folder lacks
+what the evaluation needs, 2 bad command line.
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ def format_metrics(result: dict) -> str:
     lines.append(f"{'visibility':<22} {s['visibility']} "
                  f"({result['geometry']['pred_points_visible']}/{result['geometry']['pred_points']}"
                  " predicted points seen)")
+    if result.get("kinds"):
+        from .kinds import format_kind_table
+
+        lines += ["", format_kind_table({"this result": result["kinds"]["groups"]})]
     return "\n".join(lines)
 
 

@@ -21,6 +21,9 @@ What is compared with what:
   floor's) both carry a vertex at the same spot, and one of the two labels would be wrong whatever
   the prediction; this is the vertex analogue of the paper masking faces that join two planes.
 - Planar (planar.py): the 20 largest GT planes by their seen area, on the same point samples.
+- Kinds (kinds.py): per GT plane, the best IoU with one predicted plane over the segmentation's
+  items, grouped by the kind in ``gt/planes.json`` (walls, floor, doors, posters, furniture tops);
+  ``None`` for a scene without ``planes.json``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from core.readers import read_capture
 from core.results.ply import read_ply
 
 from .geometry import CLIP_M, THRESHOLD_M, geometry_metrics
+from .kinds import kind_scores, read_plane_kinds
 from .planar import TOP_K, planar_metrics
 from .sampling import face_plane_ids, sample_mesh, triangle_areas
 from .segmentation import segmentation_metrics, transfer_labels
@@ -110,13 +114,16 @@ def evaluate_scene(pred_dir: str | Path, gt_dir: str | Path, n_points: int = N_P
     seg_vertices = (g_pid >= 0) & g_vis & ~shared_by_planes(gv, g_pid, COINCIDENT_M)
     pred_labels = transfer_labels(gv[seg_vertices], pv, p_pid)
     segmentation = segmentation_metrics(g_pid[seg_vertices], pred_labels)
+    plane_kinds = read_plane_kinds(gt_dir)
+    kinds = (None if plane_kinds is None
+             else kind_scores(g_pid[seg_vertices], pred_labels, plane_kinds))
 
     planar = planar_metrics(gt_sample.points, gt_sample.plane_id, pred_sample.points,
                             pred_sample.plane_id, gt_areas, pred_visible, top_k, clip)
 
     return {
         "pred": str(pred_dir), "gt": str(gt_dir),
-        "geometry": geometry, "segmentation": segmentation, "planar": planar,
+        "geometry": geometry, "segmentation": segmentation, "planar": planar, "kinds": kinds,
         "counts": {"gt_planes_seen": int((gt_areas > 0).sum()),
                    "pred_planes": len(np.unique(p_pid[p_pid >= 0])),
                    "gt_vertices_evaluated": int(seg_vertices.sum()),

@@ -109,6 +109,35 @@ def test_summary_means_metrics_and_takes_median_seconds():
     assert "| method | fusion | grouping |" in table
 
 
+def test_summary_pools_kinds_over_scenes_and_prints_them():
+    methods = resolve("geometry")
+    plane = {"kind": "wall", "group": "walls", "vertices": 100, "largest": 1.0}
+    rows = [_row("geometry", 2.0), _row("geometry", 2.0)]
+    rows[0]["kinds"] = {"planes": [{**plane, "id": 1, "iou": 0.9}, {**plane, "id": 2, "iou": 0.3},
+                                   {**plane, "id": 0, "kind": "floor", "group": "floor",
+                                    "iou": 1.0}]}
+    rows[1]["kinds"] = {"planes": [{**plane, "id": 1, "iou": 0.6}]}
+    summary = cli.summarise(rows, methods)
+    walls = summary["geometry"]["kinds"]["walls"]
+    assert walls["planes"] == 3 and walls["iou"] == pytest.approx(0.6)
+    assert walls["matched"] == pytest.approx(2 / 3)
+    assert "| geometry | 0.600 (3) | 1.000 (1) |" in cli.format_tables(summary)
+
+
+def test_json_is_rewritten_whole_after_each_row(tmp_path):
+    out = tmp_path / "run.json"
+    methods = resolve("geometry")
+    rows = [_row("geometry", 2.0)]
+    cli._write_json(str(out), {"split": "val"}, rows, methods, 0.0, complete=False)
+    doc = json.loads(out.read_text())
+    assert doc["complete"] is False and len(doc["rows"]) == 1 and doc["split"] == "val"
+    rows.append(_row("geometry", 4.0))
+    cli._write_json(str(out), {"split": "val"}, rows, methods, 0.0, complete=True)
+    doc = json.loads(out.read_text())
+    assert doc["complete"] is True and doc["summary"]["geometry"]["geometry.chamfer"] == 3.0
+    assert [p.name for p in tmp_path.iterdir()] == ["run.json"]  # no partial file left
+
+
 def test_bad_method_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["--split", "val", "--methods", "nope"])

@@ -13,6 +13,7 @@ import pytest
 
 from core.results.ply import write_ply
 from lab.evaluate.geometry import geometry_metrics, nearest_distances
+from lab.evaluate.kinds import format_kind_table, kind_group, kind_scores, per_plane_scores
 from lab.evaluate.planar import planar_metrics
 from lab.evaluate.sampling import face_plane_ids, sample_mesh, triangle_areas
 from lab.evaluate.segmentation import (
@@ -230,6 +231,49 @@ def test_planar_metrics_penalise_a_merged_plane_and_a_missing_one():
     assert m["fidelity"] == 100.0 and [q["pred_plane"] for q in m["planes"]] == [-1, -1]
 
 
+# --- per kind of GT plane -------------------------------------------------------------------------
+
+def test_per_plane_iou_and_largest_share_by_hand():
+    gt = np.array([0, 0, 0, 0, 1, 1, 2, 2, 2, 2, 3, 3])
+    pred = np.array([5, 5, 5, -1, 5, 5, 7, 7, 8, 8, -1, -1])
+    s = per_plane_scores(gt, pred)
+    # plane 0: 3 of its 4 in pred 5, which holds 5 items: IoU 3 / (4 + 5 - 3)
+    assert s[0] == {"vertices": 4, "iou": pytest.approx(0.5), "largest": pytest.approx(0.75)}
+    # plane 1: all in pred 5, merged with plane 0: whole (largest 1) but IoU 2 / 5
+    assert s[1]["iou"] == pytest.approx(0.4) and s[1]["largest"] == pytest.approx(1.0)
+    # plane 2: split in halves
+    assert s[2]["iou"] == pytest.approx(0.5) and s[2]["largest"] == pytest.approx(0.5)
+    # plane 3: only unlabelled predicted vertices, which match nothing
+    assert s[3]["iou"] == 0.0 and s[3]["largest"] == 0.0
+
+
+def test_kind_groups_from_names_and_normals():
+    up, side = [0, 0, 1], [1, 0, 0]
+    assert kind_group("wall", side) == "walls" and kind_group("floor", up) == "floor"
+    assert kind_group("poster", side) == "posters/frames" and kind_group("door", side) == "doors"
+    assert kind_group("table_top", up) == "furniture tops" and kind_group("step", up) == (
+        "furniture tops")
+    # a sill faces up but is no furniture top; neither is a downward face or a side
+    assert kind_group("window_reveal", up) == "other" and kind_group("table_bottom", [0, 0, -1]) \
+        == "other" and kind_group("cabinet_side", side) == "other"
+    assert kind_group("rug", up) == "other"
+
+
+def test_kind_scores_group_planes_and_leave_out_small_ones():
+    gt = np.repeat([0, 1, 2, 3], [100, 100, 100, 10])
+    pred = gt.copy()
+    pred[100:150] = 9  # wall 1 split in halves
+    kinds = {0: ("floor", "floor"), 1: ("wall", "walls"), 2: ("wall", "walls"),
+             3: ("poster", "posters/frames")}
+    r = kind_scores(gt, pred, kinds, min_vertices=50)
+    assert set(r["groups"]) == {"floor", "walls"}  # the 10-vertex poster is left out
+    assert r["groups"]["floor"] == {"planes": 1, "iou": 1.0, "largest": 1.0, "matched": 1.0}
+    w = r["groups"]["walls"]
+    assert w["planes"] == 2 and w["iou"] == pytest.approx(0.75) and w["matched"] == 1.0
+    table = format_kind_table({"m": r["groups"]})
+    assert "| m | 0.750 (2) | 1.000 (1) |" in table and "posters" not in table
+
+
 # --- the command line on real files -------------------------------------------------------------
 
 def box_room_gt_mesh(spacing: float = 0.1):
@@ -275,6 +319,10 @@ def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
     (scene / "gt").mkdir()
     write_ply(scene / "gt" / "planes_mesh.ply", v, f,
               {"plane_id": ids, "visible": seen.astype(np.uint8)})
+    kinds = ["floor", "ceiling", "wall", "wall", "wall", "wall", "table_top"] + ["table_edge"] * 4
+    normals = [[0, 0, 1], [0, 0, -1]] + [[1, 0, 0]] * 4 + [[0, 0, 1]] + [[0, 1, 0]] * 4
+    (scene / "gt" / "planes.json").write_text(json.dumps({"planes": [
+        {"id": i, "kind": k, "normal": n} for i, (k, n) in enumerate(zip(kinds, normals))]}))
     depth0 = cv2.imread(str(scene / "frame-000000.depth.png"), cv2.IMREAD_UNCHANGED)
     assert depth0.shape == SIZE[::-1]
 
@@ -306,6 +354,14 @@ def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
     assert by_gt[2]["accuracy"] > 30 and by_gt[3]["accuracy"] < 3 and by_gt[3]["pred_plane"] == 7
     assert all(math.isfinite(result[k][m]) for k, m in [("geometry", "chamfer"), ("segmentation",
                "voi"), ("planar", "fidelity")])
+    # Per kind: the two merged walls are whole but share one predicted plane, the others exact.
+    iou = {q["id"]: q["iou"] for q in result["kinds"]["planes"]}
+    assert iou[0] > 0.99 and iou[3] > 0.99 and iou[5] > 0.99 and iou[6] > 0.99
+    assert 0.2 < iou[2] < 0.8 and 0.2 < iou[4] < 0.8 and 1 not in iou  # the ceiling is unseen
+    groups = result["kinds"]["groups"]
+    assert groups["walls"]["planes"] == 4 and groups["walls"]["matched"] < 1.0
+    assert groups["furniture tops"]["planes"] == 1 and "ceiling" not in groups
+    assert "| this result |" in r.stdout and "furniture tops" in r.stdout
 
 
 def test_evaluate_cli_reports_a_missing_result(tmp_path, box_room_capture):
