@@ -38,6 +38,7 @@ class Option:
     choices: tuple[tuple[str, str, str], ...] = ()  # (value, label, description)
     path: str = ""  # "file" or "dir" for path-valued strings
     none_means: str = ""  # for ``X | None`` fields: what leaving it unset does
+    example: str = ""  # a valid non-default value of a formatted string field (tests use it)
 
 
 def option(default, help: str, **meta) -> typing.Any:
@@ -87,9 +88,10 @@ DEVICE_CHOICES = _choices(
 
 # The fields a person sets in the Blender panel (and tools/headless.py); every other field keeps
 # its default there, and is a worker flag only.
-PANEL_FIELDS = ("method", "cues", "weights", "up", "scale", "depth", "planar_threshold",
-                "voxel_size", "max_depth", "max_keyframes", "keyframe_translation",
-                "keyframe_rotation", "online", "online_every", "texture", "texel")
+PANEL_FIELDS = ("method", "cues", "weights", "up", "scale", "color_intrinsics", "depth",
+                "planar_threshold", "voxel_size", "max_depth", "max_keyframes",
+                "keyframe_translation", "keyframe_rotation", "online", "online_every",
+                "texture", "texel")
 
 METHODS = tuple(c[0] for c in METHOD_CHOICES)
 CUES = tuple(c[0] for c in CUE_CHOICES)
@@ -117,6 +119,12 @@ class ReconstructionConfig:
     scale: float = option(1.0, "metres per capture unit (for captures whose poses are not "
                                "metric, such as COLMAP)", group="capture", min=0.0,
                           min_exclusive=True, soft_max=100.0)
+    color_intrinsics: str = option(
+        "", "the colour camera's intrinsics as FX,FY,CX,CY in pixels of the full-size colour "
+            "images, replacing the capture's (depth keeps its own): 525,525,320,240 for 7-Scenes "
+            "and other Kinect v1 captures, whose files give the depth camera's 585 (README, "
+            "Colour-only captures); empty: the capture's", label="Colour Intrinsics",
+        group="capture", example="525,525,320,240")
     allow_outside_paths: bool = option(
         False, "let the capture's files name images outside the capture folder (absolute "
                "paths, ../); off, such a capture is refused", group="capture")
@@ -220,6 +228,11 @@ class ReconstructionConfig:
 
     def __post_init__(self) -> None:
         problems = [p for f in config_fields() if (p := check_value(f, getattr(self, f.name)))]
+        if isinstance(self.color_intrinsics, str):
+            try:
+                parse_color_intrinsics(self.color_intrinsics)
+            except ValueError as exc:
+                problems.append(str(exc))
         if problems:
             raise ValueError("; ".join(problems))
 
@@ -313,6 +326,25 @@ class ReconstructionConfig:
         grouping.merge_embedding_distance = self.meanshift_merge_distance
         return OnlinePlaneParams(meanshift=MeanShiftParams(bandwidth=self.meanshift_bandwidth),
                                  grouping=grouping)
+
+
+def parse_color_intrinsics(text: str) -> tuple[float, float, float, float] | None:
+    """(fx, fy, cx, cy) of a --color-intrinsics value "FX,FY,CX,CY" (None when empty); a
+    ValueError says what is wrong with any other."""
+    if not text.strip():
+        return None
+    parts = text.replace(" ", "").split(",")
+    try:
+        values = tuple(float(v) for v in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 4 or parts.count("") or not all(map(math.isfinite, values)):
+        raise ValueError(f"--color-intrinsics must be four numbers FX,FY,CX,CY (pixels), not "
+                         f"{text!r}")
+    if values[0] <= 0 or values[1] <= 0 or values[2] <= 0 or values[3] <= 0:
+        raise ValueError(f"--color-intrinsics: focal lengths and principal point must be "
+                         f"positive, got {text!r}")
+    return values  # type: ignore[return-value]
 
 
 def config_fields() -> tuple[dataclasses.Field, ...]:

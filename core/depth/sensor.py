@@ -111,3 +111,17 @@ def load_color_for_depth(frame: Frame, size: tuple[int, int]) -> np.ndarray:
         bgr = cv2.warpPerspective(bgr, H, tuple(size), flags=cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_REPLICATE)
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def load_depth_in_color(capture: Capture, frame: Frame, size: tuple[int, int]) -> np.ndarray:
+    """Sensor depth (metres, 0 invalid) brought into the colour camera's pixels at ``size``
+    (w, h): the homography K_color K_depth^-1 (shared centre, as :func:`load_color_for_depth`
+    assumes), nearest neighbour, so scores of colour-based depth compare the same rays when the
+    two intrinsics differ (``--color-intrinsics``); a plain resize where they are equal."""
+    depth = load_depth(capture, frame, size)
+    K_color = scale_intrinsics(frame.K, frame.color_size, size)
+    H = K_color @ np.linalg.inv(depth_intrinsics(frame, size))
+    if np.allclose(H, np.eye(3), atol=1e-4):
+        return depth
+    return cv2.warpPerspective(depth, H, tuple(size), flags=cv2.INTER_NEAREST,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)

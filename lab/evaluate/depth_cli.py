@@ -4,11 +4,12 @@ Runs the multi-view stereo (core/depth/mvs) on each capture's keyframes from its
 and scores the depth against the capture's own depth images (``gt/depth_clean`` when a synthetic
 scene's depth is noisy): AbsRel, delta < 1.25, delta < 1.05 on every valid pixel and on the pixels
 the confidence mask keeps, and the fraction it keeps; then (``--completion on``, the default) the
-planar completion's depth, over all pixels and split by source (stereo, completed). ``--align``
-also measures the shift between the depth images' discontinuities and the colour edges (for
-captures whose two sensors are not registered, e.g. 7-Scenes) and the error that shift alone
-causes. Exit codes: 0 scored, 1 a capture
-failed, 2 bad command line.
+planar completion's depth, over all pixels and split by source (stereo, completed).
+``--color-intrinsics`` replaces the colour camera's intrinsics, as reconstruct's flag does (the
+reference depth is reprojected into the colour camera's pixels). ``--align`` also measures the
+shift between the depth images' discontinuities and the colour edges (for captures whose two
+sensors are not registered, e.g. 7-Scenes) and the error that shift alone causes. Exit codes: 0
+scored, 1 a capture failed, 2 bad command line.
 """
 
 from __future__ import annotations
@@ -41,13 +42,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--completion", choices=("on", "off"), default="on",
                    help="also score the planar completion (core/depth/completion), split by "
                         "source (default on)")
+    p.add_argument("--color-intrinsics", default="", metavar="FX,FY,CX,CY",
+                   help="replace the colour camera's intrinsics, as reconstruct's flag does "
+                        "(the reference depth is reprojected into the colour camera's pixels)")
     p.add_argument("--json", metavar="OUT", help="write every scene's metrics here")
     return p
 
 
 def ground_truth(capture, keep: list[int], size: tuple[int, int]) -> np.ndarray:
-    """(K, h, w) reference depth of the keyframes at ``size``: gt/depth_clean when present."""
-    from core.depth.sensor import load_depth
+    """(K, h, w) reference depth of the keyframes at ``size`` in the colour camera's pixels:
+    gt/depth_clean when present."""
+    from core.depth.sensor import load_depth_in_color
 
     out = []
     for i in keep:
@@ -58,7 +63,7 @@ def ground_truth(capture, keep: list[int], size: tuple[int, int]) -> np.ndarray:
         if frame.depth_path is None:
             raise AirPlanesError(
                 f"{capture.root}: frame {frame.name} has no depth image to score against")
-        out.append(load_depth(capture, frame, size))
+        out.append(load_depth_in_color(capture, frame, size))
     return np.stack(out)
 
 
@@ -68,8 +73,9 @@ def evaluate_capture(path: str, args) -> dict:
     from core.imageio import load_color
     from core.keyframes import select_keyframes
     from core.readers import read_capture
+    from core.readers.color_intrinsics import with_color_intrinsics
 
-    capture = read_capture(path)
+    capture = with_color_intrinsics(read_capture(path), args.color_intrinsics)
     keep = select_keyframes(capture.poses(), max_keyframes=args.max_keyframes)
     result, Ks, size = capture_mvs(capture, keep, args.width, args.device)
     gt = ground_truth(capture, keep, size)

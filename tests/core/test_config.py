@@ -21,7 +21,7 @@ def _changed_value(f: dataclasses.Field, default):
     if kind is bool:
         return not default
     if kind is str:
-        return "/some where/file.pt"
+        return opt.example or "/some where/file.pt"
     if default is None:
         return (opt.min + opt.max) / 3
     candidate = default + (1 if kind is int else 0.1234567)
