@@ -11,7 +11,7 @@ import numpy as np
 
 from core.results.ply import write_ply
 from lab.evaluate.overlay import occlude, paint, rasterize
-from tests.box_room import K, SIZE, camera_path, render_depth
+from tests.box_room import SIZE, K, camera_path, render_depth
 from tests.core.test_metrics import box_room_gt_mesh
 
 # planes of box_room_gt_mesh in order: floor, ceiling, walls x=0, x=4, y=0, y=3, table top, sides
