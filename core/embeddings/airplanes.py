@@ -25,6 +25,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import cv2
@@ -90,8 +91,11 @@ def compute_cues(colors, depths, Ks, provider: CueProvider, params: AirplanesPar
         return provider(c, d, K, index=i).check(), d, K
 
     out, ds, ks = [], [], []
-    with ThreadPoolExecutor(max(1, min(int(p.cue_threads), n))) as pool:
-        for i, (cues, d, K) in enumerate(pool.map(one, range(n))):  # in keyframe order
+    threads = max(1, min(int(p.cue_threads), n))
+    with ThreadPoolExecutor(threads) if threads > 1 else nullcontext() as pool:
+        # One keyframe (the online mode) or one thread: no pool to start.
+        results = map(one, range(n)) if pool is None else pool.map(one, range(n))
+        for i, (cues, d, K) in enumerate(results):  # in keyframe order
             out.append(cues)
             ds.append(d)
             ks.append(K)

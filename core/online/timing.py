@@ -8,7 +8,10 @@ geometry, Hungarian matching, planarization); 0 on the others. ``total`` is thei
 without the cues; ``read`` (image loading) is shown apart and counted in neither. When the MLP
 update overlaps the next keyframe (``OnlineReconstructor.overlap_mlp``), ``total`` is the work
 done per keyframe and ``wall`` the keyframe path's own time (fusion, cues, ``wait`` for the
-previous MLP update, the planes update): the time that has to fit in a keyframe interval.
+previous MLP update, the planes update when it runs in line): the time that has to fit in a
+keyframe interval. With the planes update in a background thread (the default) it is not part of
+``wall``; ``latency`` is its time from the keyframe that asked for it to its result (0 on the
+keyframes that asked for none).
 Median and 95th percentile over all keyframes of all the given runs, and the mean (the cost
 amortised over K).
 """
@@ -22,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = ("fusion", "cues", "mlp", "mesh", "embed", "clustering")
-EXTRA = (*COLUMNS, "total", "total_no_cues", "wait", "wall", "read")
+EXTRA = (*COLUMNS, "total", "total_no_cues", "wait", "wall", "latency", "read")
 # The paper's (its section 5.5; docs/METHOD.md, Online), RTX A6000, ms per keyframe; None where
 # it gives no figure.
 PAPER_MS = {"fusion": 1, "cues": 65, "mlp": 61, "mesh": None, "embed": None, "clustering": 25,
@@ -40,6 +43,7 @@ def with_totals(rows: list[dict]) -> list[dict]:
         row["read"] = float(r.get("read", 0.0))
         row["wait"] = float(r.get("wait", 0.0))
         row["wall"] = float(r.get("wall", row["total"]))
+        row["latency"] = float(r.get("latency", 0.0))
         out.append(row)
     return out
 

@@ -2,11 +2,17 @@
 
 Each variant is an :class:`core.online.reconstructor.OnlineReconstructor` with the pipeline's
 parameters (core/config.py) and one change: ``before`` the exact all-pairs MLP loss with the MLP
-update on the keyframe path (the product before issue #21), ``pairs`` the sampled pairs alone,
-``product`` today's defaults (sampled pairs, MLP update overlapping the next keyframe). The
-variants take turns one block of ``every`` keyframes (ending with a planes update) at a time, the
-order rotating, so that a change in the shared machine's load hits all of them alike. Per variant:
-median and 95th percentile of every stage (core.online.timing) and of the keyframe path's wall time.
+update and the planes update on the keyframe path (the product before issue #21), ``overlap``
+sampled pairs and the MLP update overlapping the next keyframe but the planes update still in line,
+``product`` today's defaults (the planes update also in a background thread). The variants take
+turns one block of ``every`` keyframes at a time, the order rotating, so that a change in the
+shared machine's load hits all of them alike. A block starts with the planes update of the
+keyframes before it (the state is the same as right after them), so a background update runs
+beside its own variant's next keyframes, as in a real run; the block ends when that update is
+done. Per variant: median and 95th percentile of every stage (core.online.timing) and of the
+keyframe path's wall time. The MLP update of a block's last keyframe finishes before the next
+variant's turn, so the first keyframe of each block waits for none (in a real run it may wait a
+little): tools/speed.py's whole runs of the pipeline have no such boundary.
 """
 
 from __future__ import annotations
@@ -23,8 +29,8 @@ from core.runtime import torch_threads
 
 from .inputs import Frames
 
-VARIANTS = {"before": {"pairs_per_pixel": 0, "overlap_mlp": False},
-            "pairs": {"overlap_mlp": False},
+VARIANTS = {"before": {"pairs_per_pixel": 0, "overlap_mlp": False, "background_planes": False},
+            "overlap": {"background_planes": False},
             "product": {}}
 
 
@@ -34,7 +40,8 @@ def _reconstructor(config: ReconstructionConfig, change: dict) -> OnlineReconstr
         mlp = replace(mlp, pairs_per_pixel=change["pairs_per_pixel"])
     return OnlineReconstructor(config.tsdf_params(), mlp, config.online_plane_params(),
                                make_provider(config.cues), "cpu", config.max_depth,
-                               overlap_mlp=change.get("overlap_mlp", True))
+                               overlap_mlp=change.get("overlap_mlp", True),
+                               background_planes=change.get("background_planes", True))
 
 
 def online_section(frames: Frames, config: ReconstructionConfig, keyframes: int = 30,
@@ -48,13 +55,16 @@ def online_section(frames: Frames, config: ReconstructionConfig, keyframes: int 
         recs = {name: _reconstructor(config, change) for name, change in variants.items()}
         planes = dict.fromkeys(recs, 0)
         names = list(recs)
-        for b, start in enumerate(range(0, n, every)):
+        for b, start in enumerate([*range(0, n, every), n]):  # the last block: its update
             for name in names[b % len(names):] + names[:b % len(names)]:
                 rec = recs[name]
+                update = rec.request_update() if start else None  # after the previous block
                 for i in range(start, min(start + every, n)):
                     rec.add_keyframe(frames.colors[i], d.depths[i], d.Ks[i], d.poses[i])
-                update = rec.update()
-                planes[name] = 0 if update is None else len(update.track_ids)
+                if update is not None:
+                    update = update.result()
+                    planes[name] = 0 if update is None else len(update.track_ids)
+                rec.wait_mlp()
         for rec in recs.values():
             rec.close()
     out = {"keyframes": n, "every": every, "threads": torch.get_num_threads(),
@@ -70,7 +80,8 @@ def _ratio(before: dict, after: dict, column: str) -> float:
 
 
 def online_table(section: dict) -> str:
-    cols = ("fusion", "cues", "mlp", "wait", "mesh", "embed", "clustering", "total", "wall")
+    cols = ("fusion", "cues", "mlp", "wait", "mesh", "embed", "clustering", "total", "wall",
+            "latency")
     lines = [f"{section['keyframes']} keyframes, planes every {section['every']}; ms per keyframe, "
              "median / 95th percentile", "",
              "| variant | " + " | ".join(cols) + " | planes |",

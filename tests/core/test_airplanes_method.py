@@ -139,3 +139,18 @@ def test_default_provider_end_to_end_and_fused_channels(box_frames):
     with pytest.raises(ValueError, match="poses"):
         vertex_embeddings(None, None, None, poses[:2], np.zeros((1, 3)), provider, params,
                           cues=cues)
+
+
+def test_cues_of_one_keyframe_alone_equal_those_of_a_threaded_batch(box_frames):
+    """The online mode computes one keyframe's cues at a time, without a thread pool; they are
+    the same arrays as the offline batch computes in its threads."""
+    colors, depths, Ks, _poses, _masks = box_frames
+    provider = TrainingFreeCues()
+    batch = compute_cues(colors[:3], depths[:3], Ks[:3], provider, AirplanesParams(cue_threads=2))
+    for i in range(3):
+        alone = compute_cues(colors[i:i + 1], depths[i:i + 1], Ks[i:i + 1], provider)
+        a, b = alone.cues[0], batch.cues[i]
+        assert np.array_equal(a.segments, b.segments) and a.segments.max() > 0
+        assert np.array_equal(a.embedding, b.embedding)
+        assert np.array_equal(a.planar_prob, b.planar_prob)
+        assert np.array_equal(alone.depths[0], batch.depths[i])

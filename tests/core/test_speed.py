@@ -80,12 +80,17 @@ def test_online_section_before_and_now(scene, tmp_path):
     assert proc.returncode == 0, proc.stderr
     online = json.loads((tmp_path / "out" / "speed.json").read_text())["online"]
     assert 1 <= online["keyframes"] <= 5
-    assert set(online["variants"]) == {"before", "pairs", "product"}
+    assert set(online["variants"]) == {"before", "overlap", "product"}
     for name, summary in online["variants"].items():
         assert summary["mlp"]["median_ms"] > 0 and summary["wall"]["median_ms"] > 0, name
         assert summary["mesh"]["p95_ms"] > 0  # the last block ends with a planes update
         assert online["planes"][name] >= 0
     assert online["variants"]["before"]["wait"]["p95_ms"] < 1  # nothing to wait for before
+    # In the product the planes update runs beside the keyframes: it has a latency of its own,
+    # and no keyframe's wall time holds it.
+    product = online["variants"]["product"]
+    assert product["latency"]["p95_ms"] >= product["clustering"]["p95_ms"] > 0
+    assert online["variants"]["overlap"]["latency"]["p95_ms"] > 0
     assert "## Online mode per keyframe" in proc.stdout
 
 
