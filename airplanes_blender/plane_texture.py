@@ -3,8 +3,10 @@ material's Principled BSDF, and packing the images into the .blend.
 
 A chart (``textures.json``, docs/CONTRACTS.md) maps any point of its plane to UVs, so the UVs
 are recomputed from the vertices whenever a tool rebuilds a plane's faces (Simplify, Close Gaps,
-Refit, Merge): they stay aligned with the image. The chart is kept on the object (or, with One
-Mesh, on the plane's material) as the custom property ``airplanes_texture``.
+Refit): they stay aligned with the image. Merge gives the merged plane one image of its own,
+resampled from the parts' images (core/texture/resample.py), packed into the .blend. The chart
+is kept on the object (or, with One Mesh, on the plane's material) as the custom property
+``airplanes_texture``.
 """
 
 from __future__ import annotations
@@ -133,11 +135,16 @@ def material_indices(obj: bpy.types.Object) -> np.ndarray:
 
 def keep_merged_textures(target: bpy.types.Object, sources: list[bpy.types.Object],
                          face_counts: list[int]) -> None:
-    """After Merge Planes (``sources[0]`` is ``target``, its faces the sources' in order): the
-    faces of each textured source keep its material and image, their UVs from its chart."""
-    mats = [o.data.materials[0] if len(o.data.materials) else None for o in sources]
-    if not any(m is not None and CHART in m for m in mats):
+    """After Merge Planes (``sources[0]`` is ``target``, its faces the sources' in order): when
+    every source is textured, the merged plane gets one image on a chart in its own plane basis,
+    resampled from the sources' images (:func:`rebake_merged`); else the faces of each textured
+    source keep its material and image, their UVs from its chart."""
+    parts = [_texture_parts(o) for o in sources]
+    if not any(parts):
         return
+    if all(parts) and rebake_merged(target, [p for ps in parts for p in ps]):
+        return
+    mats = [o.data.materials[0] if len(o.data.materials) else None for o in sources]
     mesh = target.data
     slot_of = []
     for mat in mats:
@@ -145,6 +152,65 @@ def keep_merged_textures(target: bpy.types.Object, sources: list[bpy.types.Objec
             mesh.materials.append(mat)
         slot_of.append(0 if mat is None else list(mesh.materials).index(mat))
     refresh_uvs(target, np.repeat(slot_of, face_counts).astype(np.int32))
+
+
+MERGED_MAX_TEXELS = 16_000_000  # a merged image's texels (float RGBA scratch: 256 MB)
+
+
+def rebake_merged(target: bpy.types.Object, parts: list[tuple[dict, np.ndarray]]) -> bool:
+    """Give the merged ``target`` one image in its own plane basis, resampled from ``parts``
+    ((chart, pixels in UV-row order) of the merged planes' images) at their finest texel; the
+    image is packed into the .blend (it has no file). False (nothing changed) when the target
+    has no textured material to hold it."""
+    from ..core.texture.resample import merged_chart, resample_parts
+    from .plane_objects import capture_vertices, plane_of
+
+    mesh = target.data
+    material = mesh.materials[0] if len(mesh.materials) else None
+    tree = material.node_tree if material is not None else None
+    node = tree.nodes.get(NODE) if tree is not None else None
+    if node is None:
+        return False
+    normal, offset = plane_of(target)
+    points = capture_vertices(target)
+    chart = merged_chart(normal, offset, points, min(c["texel"] for c, _ in parts))
+    while chart["size"][0] * chart["size"][1] > MERGED_MAX_TEXELS:
+        chart = merged_chart(normal, offset, points, chart["texel"] * 1.1)
+    rgba = resample_parts(parts, chart)
+    image = bpy.data.images.new(f"{target.name} photo texture", *chart["size"], alpha=True)
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    node.image = image
+    prop = {k: chart[k] for k in ("origin", "u_axis", "v_axis", "size", "texel")}
+    prop |= {"image": image.name, "path": ""}  # packed: no file of its own
+    material[CHART] = prop
+    target[CHART] = prop
+    while len(mesh.materials) > 1:
+        mesh.materials.pop()
+    mesh.polygons.foreach_set("material_index", np.zeros(len(mesh.polygons), np.int32))
+    set_uvs(mesh, points, chart)
+    return True
+
+
+def _texture_parts(obj: bpy.types.Object) -> list[tuple[dict, np.ndarray]]:
+    """(chart, pixels (h, w, 4) in UV-row order) of every textured material of ``obj`` whose
+    image has pixels (an image whose file is gone has none)."""
+    out = []
+    for material in obj.data.materials:
+        if material is None or CHART not in material or material.node_tree is None:
+            continue
+        node = material.node_tree.nodes.get(NODE)
+        image = node.image if node is not None else None
+        if image is None or 0 in tuple(image.size):
+            continue
+        w, h = image.size
+        pixels = np.empty(w * h * image.channels, np.float32)
+        image.pixels.foreach_get(pixels)
+        pixels = pixels.reshape(h, w, image.channels)
+        if image.channels != 4:
+            pixels = np.concatenate([pixels[..., :3], np.ones((h, w, 1), np.float32)], axis=2)
+        out.append((_as_dict(material[CHART]), pixels))
+    return out
 
 
 def pack_images(objects: list[bpy.types.Object]) -> int:

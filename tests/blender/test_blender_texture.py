@@ -1,6 +1,7 @@
 """Photo textures in Blender (real bpy, the installed extension): Import Result with
 ``texture=True`` on a result the worker textured, UVs that follow the plane's chart through
-Simplify Planes, Close Gaps, Refit and Merge, packing, and a glTF round trip."""
+Simplify Planes, Close Gaps, Refit and Merge, one image resampled for a merged plane, packing,
+and a glTF round trip."""
 
 from __future__ import annotations
 
@@ -99,7 +100,8 @@ def test_uvs_follow_simplify_close_gaps_refit_and_merge(textured_result, ext):
     floor = next(o for o in _planes() if o["kind"] == "floor")
     wall = walls[0]
     wall_faces = len(wall.data.polygons)
-    _select([floor, wall])
+    wall.data.materials[0].node_tree.nodes["AirPlanes Photo Texture"].image = None
+    _select([floor, wall])  # a part without its image: each part keeps its own material
     assert bpy.ops.airplanes.merge_planes() == {"FINISHED"}
     merged = next(o for o in _planes() if o.name.startswith("Floor"))
     slots = [m.name for m in merged.data.materials]
@@ -107,6 +109,78 @@ def test_uvs_follow_simplify_close_gaps_refit_and_merge(textured_result, ext):
     index = np.empty(len(merged.data.polygons), np.int32)
     merged.data.polygons.foreach_get("material_index", index)
     assert (index == 1).sum() == wall_faces
+
+
+def _pixels(image) -> np.ndarray:
+    w, h = image.size
+    px = np.empty(w * h * 4, np.float32)
+    image.pixels.foreach_get(px)
+    return px.reshape(h, w, 4)
+
+
+def _cut_in_two(obj) -> None:
+    """Delete the faces crossing the middle of the plane's longer side, leaving two parts."""
+    import bmesh
+
+    bm = bmesh.new()
+    bm.from_mesh(obj.data)
+    centres = np.array([f.calc_center_median() for f in bm.faces])
+    axis = int(np.argmax(np.ptp(centres, axis=0)))
+    mid = np.median(centres[:, axis])
+    bmesh.ops.delete(bm, geom=[f for f, c in zip(bm.faces, centres)
+                               if abs(c[axis] - mid) < 0.15], context="FACES")
+    bm.to_mesh(obj.data)
+    bm.free()
+
+
+def test_merge_gives_the_merged_plane_one_image_resampled_from_its_parts(textured_result, ext,
+                                                                        tmp_path):
+    plane_objects = ext("airplanes_blender.plane_objects")
+    files = ext("core.texture.files")
+    assert bpy.ops.airplanes.import_result(directory=str(textured_result)) == {"FINISHED"}
+    floor = next(o for o in _planes() if o["kind"] == "floor")
+    node = "AirPlanes Photo Texture"
+    before = _pixels(floor.data.materials[0].node_tree.nodes[node].image)
+    chart = floor["airplanes_texture"].to_dict()
+    _cut_in_two(floor)
+    _select([floor])
+    assert bpy.ops.airplanes.split_plane() == {"FINISHED"}
+    parts = [o for o in _planes() if o["kind"] == "floor"]
+    assert len(parts) == 2
+    _select(parts)
+    assert bpy.ops.airplanes.merge_planes() == {"FINISHED"}
+    (merged,) = [o for o in _planes() if o["kind"] == "floor"]
+    assert len(merged.data.materials) == 1
+    image = merged.data.materials[0].node_tree.nodes[node].image
+    new = merged["airplanes_texture"].to_dict()
+    assert list(image.size) == list(new["size"]) and image.packed_file is not None
+    np.testing.assert_allclose(_uvs(merged), _expected_uvs(merged, ext), atol=1e-5)
+    assert _uvs(merged).min() > 0 and _uvs(merged).max() < 1
+    # Each merged texel against the floor's own image at its centre (nearest texel): the same
+    # colour wherever the old image saw the floor (bilinear vs nearest on 2 cm texels).
+    after = _pixels(image)
+    w, h = new["size"]
+    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+    points = (np.asarray(new["origin"]) + ((cols + 0.5) * new["texel"])[..., None]
+              * np.asarray(new["u_axis"]) + ((rows + 0.5) * new["texel"])[..., None]
+              * np.asarray(new["v_axis"])).reshape(-1, 3)
+    uv = files.plane_uv(chart, points)
+    ci = np.floor(uv[:, 0] * chart["size"][0]).astype(int)
+    ri = np.floor(uv[:, 1] * chart["size"][1]).astype(int)
+    ok = (ci >= 1) & (ci < chart["size"][0] - 1) & (ri >= 1) & (ri < chart["size"][1] - 1)
+    old = np.zeros((len(points), 4), np.float32)
+    old[ok] = before[ri[ok], ci[ok]]
+    both = ok & (old[:, 3] > 0.999) & (after.reshape(-1, 4)[:, 3] > 0.999)
+    assert both.sum() > 0.5 * (before[..., 3] > 0.999).sum()
+    diff = np.abs(after.reshape(-1, 4)[both, :3] - old[both, :3])
+    assert np.median(diff) < 0.01 and np.percentile(diff, 95) < 0.06
+    blend = tmp_path / "merged.blend"  # the packed image survives saving and loading
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    reloaded = next(o for o in _planes() if o["kind"] == "floor")
+    image = reloaded.data.materials[0].node_tree.nodes[node].image
+    np.testing.assert_allclose(_pixels(image), after, atol=1 / 255 + 1e-6)
+    assert plane_objects.capture_vertices(reloaded).shape[0] > 3
 
 
 # glTF export and import back, in a child of this interpreter: the glTF add-on crashes the bpy
