@@ -187,7 +187,7 @@ def read_result(directory: str | os.PathLike) -> ResultData:
             area=_number(entry.get("area", 0.0), f"{where} area"),
             color=None if color is None else tuple(min(1.0, max(0.0, c)) for c in color),
             kind=str(entry.get("kind") or ""),
-            vertices=(pts - np.asarray(centroid, np.float32)).astype(np.float32),
+            vertices=(pts - np.asarray(centroid, np.float64)).astype(np.float32),  # far: float64
             faces=local[faces[f_order[f_start[i]:f_end[i]]]].astype(np.int32),
             embedding_rgb=None if embedding_rgb is None else embedding_rgb[idx],
         ))

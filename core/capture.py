@@ -76,6 +76,46 @@ class Capture:
     def subset(self, indices: list[int]) -> "Capture":
         return replace(self, frames=[self.frames[i] for i in indices])
 
+    @property
+    def origin_offset(self) -> np.ndarray:
+        """(3,) float64 metres subtracted from every camera position by :meth:`recentred`
+        (zeros when the poses were not moved); the outputs add it back."""
+        return np.asarray(self.metadata.get("origin_offset", (0.0, 0.0, 0.0)), np.float64)
+
+    def recentred(self, offset: np.ndarray | None = None) -> "Capture":
+        """The capture with ``offset`` (default :func:`origin_offset` of its cameras) subtracted
+        from every camera position, in float64, so that the float32 stages (fusion, the MLP's
+        encoding, textures) work near the origin; the offset and a warning go in ``metadata``."""
+        positions = self.poses()[:, :3, 3]
+        offset = origin_offset(positions) if offset is None else np.asarray(offset, np.float64)
+        if not offset.any():
+            return self
+        frames = []
+        for f in self.frames:
+            pose = f.cam_to_world.astype(np.float64)  # a copy
+            pose[:3, 3] -= offset
+            frames.append(replace(f, cam_to_world=pose))
+        far = float(np.abs(positions).max()) if len(positions) else 0.0
+        warning = (f"the cameras lie up to {far:.0f} m from the origin, too far for float32 "
+                   f"fusion: poses re-centred by {offset.tolist()} m (float64) before "
+                   "reconstruction; every output is in the capture's own frame")
+        return replace(self, frames=frames, metadata={
+            **self.metadata, "origin_offset": offset.tolist(),
+            "warnings": [*self.metadata.get("warnings", []), warning]})
+
+
+FAR_FROM_ORIGIN = 1000.0  # metres: float32 keeps 0.06 mm here, 6 cm at a million metres
+OFFSET_STEP = 1000.0  # metres: offsets are whole multiples, so they print and compare exactly
+
+
+def origin_offset(positions: np.ndarray) -> np.ndarray:
+    """The offset to re-centre cameras at ``positions`` (N, 3) by: zeros when every coordinate
+    is within FAR_FROM_ORIGIN, else their median rounded to OFFSET_STEP per axis (float64)."""
+    positions = np.asarray(positions, np.float64).reshape(-1, 3)
+    if len(positions) == 0 or np.abs(positions).max() < FAR_FROM_ORIGIN:
+        return np.zeros(3)
+    return np.round(np.median(positions, axis=0) / OFFSET_STEP) * OFFSET_STEP + 0.0
+
 
 def validate_pose(pose: np.ndarray, where: str, tol: float = 1e-3) -> np.ndarray:
     """Check that ``pose`` is a finite 4x4 rigid transform; return it as float64.

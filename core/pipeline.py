@@ -36,7 +36,7 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
     device = resolve_device(config.device)
     with ResultWriter(out_dir) as writer:
         progress.stage("read", "reading the capture")
-        capture = read_capture(capture_path).scaled(config.scale)
+        capture = read_capture(capture_path).scaled(config.scale).recentred()  # float32-safe
 
         progress.stage("keyframes", "selecting keyframes")
         keep = select_keyframes(capture.poses(), config.keyframe_translation,

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture import Capture
+from ..capture import Capture, origin_offset
 from ..config import ReconstructionConfig
 from ..cues import config_provider
 from ..depth.sensor import depth_intrinsics, load_color_for_depth, load_depth
@@ -133,12 +133,14 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
     names: list[str] = []
     keep: list[int] = []
     rec, update, capture = None, None, None
+    shift = np.zeros(3)  # re-centring (core/capture.py), from the first keyframe's position
     stability: list[dict] = []
     total = None
     for sk in stream:
         if rec is None:
             progress.stage("online", "online reconstruction")
             rec = _reconstructor(config, config_provider(config, names, sk.capture.root), device)
+            shift = origin_offset(sk.frame.cam_to_world[:3, 3])
             if not config.follow:
                 total = len(sk.capture.frames)
         capture = sk.capture
@@ -146,6 +148,8 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
         keep.append(sk.frame_index)
         t0 = time.perf_counter()
         color, depth, K, pose = _load(sk, config, len(names) - 1)
+        pose = np.array(pose, np.float64)
+        pose[:3, 3] -= shift
         rec.add_keyframe(color, depth, K, pose, read_seconds=time.perf_counter() - t0)
         n = len(names)
         frac = sk.frame_index / total if total else n / (n + 10)
@@ -156,7 +160,7 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
                 out = _fresh(partials / f"{n:05d}")
                 t = time.perf_counter()
                 written.append(out)
-                write_update(out, update, capture, keep, config,
+                write_update(out, update, capture.recentred(shift), keep, config,
                              device, progress.stage_seconds, _online_report(rec, stability, config),
                              partial=True)
                 rec.timings[-1]["write"] = time.perf_counter() - t
@@ -172,7 +176,8 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
         raise EmptyResultError("no planes were found in the reconstructed mesh")
     progress.stage("write", "writing results")
     progress.end()
-    summary = write_update(out_dir, update, capture, keep, config, device, progress.stage_seconds,
+    summary = write_update(out_dir, update, capture.recentred(shift), keep, config, device,
+                           progress.stage_seconds,
                            _online_report(rec, stability, config), partial=False)
     progress.done(str(out_dir), summary)
     return summary

@@ -22,10 +22,11 @@ _NP_TO_PLY = {"i1": "char", "u1": "uchar", "i2": "short", "u2": "ushort", "i4": 
 
 
 def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray | None = None,
-              attributes: dict[str, np.ndarray] | None = None) -> None:
+              attributes: dict[str, np.ndarray] | None = None, *, double: bool = False) -> None:
     """Write a binary little-endian PLY with ``vertices`` (N, 3), ``faces`` (M, 3) and per-vertex
-    ``attributes`` (name -> (N,) array; its dtype is kept)."""
-    vertices = np.asarray(vertices, dtype=np.float32).reshape(-1, 3)
+    ``attributes`` (name -> (N,) array; its dtype is kept). Positions are float32, or double
+    with ``double`` (a result far from the origin, core/results/write.py)."""
+    vertices = np.asarray(vertices, dtype=np.float64 if double else np.float32).reshape(-1, 3)
     n = len(vertices)
     columns = {"x": vertices[:, 0], "y": vertices[:, 1], "z": vertices[:, 2]}
     for name, values in (attributes or {}).items():
@@ -57,7 +58,8 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray |
 def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Read a PLY written by :func:`write_ply` (binary little-endian, triangle faces).
 
-    Returns ``(vertices (N, 3) float32, faces (M, 3) int32, attributes)``. Anything else (another
+    Returns ``(vertices (N, 3) float32, or float64 when the file stores x as double, faces
+    (M, 3) int32, attributes)``. Anything else (another
     format, unknown types, a header that does not match the data, a truncated file) is a
     ValueError naming the file and what is wrong.
     """
@@ -89,7 +91,9 @@ def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str,
             missing = [c for c in "xyz" if c not in dt.names]
             if missing:
                 raise ValueError(f"{path}: vertex element lacks {', '.join(missing)}")
-            vertices = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float32)
+            wide = rec.dtype["x"].itemsize == 8
+            vertices = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(
+                np.float64 if wide else np.float32)
             attributes = {k: rec[k].copy() for k in dt.names if k not in ("x", "y", "z")}
         offset += dt.itemsize * count
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):

@@ -26,10 +26,12 @@ def write_result(writer: ResultWriter, capture: Capture, keep: list[int],
     up = world_up(capture, planar, config.up)
     kinds = plane_kinds(planar.normals, planar.centroids, planar.areas, up)
     colors = _colors(len(planar.normals), track_ids)
-    _write_meshes(writer, mesh, planar, embeddings, colors)
+    shift = capture.origin_offset  # re-centred poses (core/capture.py): back to the capture's frame
+    _write_meshes(writer, mesh, planar, embeddings, colors, shift)
+    offsets, centroids = plane_to_frame(planar.normals, planar.offsets, planar.centroids, shift)
     planes = [{
-        "id": i, "normal": planar.normals[i].tolist(), "offset": float(planar.offsets[i]),
-        "centroid": planar.centroids[i].tolist(), "area": float(planar.areas[i]),
+        "id": i, "normal": planar.normals[i].tolist(), "offset": float(offsets[i]),
+        "centroid": centroids[i].tolist(), "area": float(planar.areas[i]),
         "vertex_count": int(planar.vertex_counts[i]), "color": colors[i].tolist(),
         "kind": str(kinds[i]),
         **({} if track_ids is None else {"track_id": int(track_ids[i])}),
@@ -50,7 +52,7 @@ def write_result(writer: ResultWriter, capture: Capture, keep: list[int],
         "device": device, "libraries": library_versions(),
         "warnings": list(capture.metadata.get("warnings", [])),
         "skipped_frames": list(capture.metadata.get("skipped_frames", [])),
-        **(report_extra or {})})
+        "origin_offset": shift.tolist(), **(report_extra or {})})
     return summary
 
 
@@ -61,7 +63,25 @@ def _colors(n: int, track_ids: np.ndarray | None) -> np.ndarray:
     return plane_colors(int(track_ids.max()) + 1 if n else 0)[np.asarray(track_ids, int)]
 
 
-def _write_meshes(writer: ResultWriter, mesh, planar, embeddings, colors: np.ndarray) -> None:
+def plane_to_frame(normals: np.ndarray, offsets: np.ndarray, centroids: np.ndarray,
+                   shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Plane offsets (``n . x + d = 0``) and centroids computed on points moved by ``-shift``,
+    given in the frame before the move (float64)."""
+    normals = np.asarray(normals, np.float64).reshape(-1, 3)
+    return (np.asarray(offsets, np.float64) - normals @ shift,
+            np.asarray(centroids, np.float64).reshape(-1, 3) + shift)
+
+
+def _positions(vertices: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """Vertices in the capture's frame: float64 when re-centred (float32 would round a point a
+    million metres out to 6 cm), else float32 as before."""
+    if not shift.any():
+        return vertices
+    return np.asarray(vertices, np.float64) + shift
+
+
+def _write_meshes(writer: ResultWriter, mesh, planar, embeddings, colors: np.ndarray,
+                  shift: np.ndarray) -> None:
     rgb = (colors[planar.plane_id] * 255).round().astype(np.uint8)
     mesh_attrs = {"nx": mesh.normals[:, 0], "ny": mesh.normals[:, 1], "nz": mesh.normals[:, 2]}
     planar_attrs = {"red": rgb[:, 0], "green": rgb[:, 1], "blue": rgb[:, 2],
@@ -71,8 +91,11 @@ def _write_meshes(writer: ResultWriter, mesh, planar, embeddings, colors: np.nda
         mesh_attrs.update({f"emb_{k}": emb[:, k] for k in range(emb.shape[1])})
         planar_emb = emb[planar.source_index]
         planar_attrs.update({f"emb_{k}": planar_emb[:, k] for k in range(emb.shape[1])})
-    write_ply(writer.path("planar_mesh.ply"), planar.vertices, planar.faces, planar_attrs)
-    write_ply(writer.path("mesh.ply"), mesh.vertices, mesh.faces, mesh_attrs)
+    double = bool(shift.any())
+    write_ply(writer.path("planar_mesh.ply"), _positions(planar.vertices, shift), planar.faces,
+              planar_attrs, double=double)
+    write_ply(writer.path("mesh.ply"), _positions(mesh.vertices, shift), mesh.faces, mesh_attrs,
+              double=double)
 
 
 def world_up(capture: Capture, planar, override: str = "auto") -> np.ndarray:

@@ -47,6 +47,16 @@ def bake_planes(planes: list[tuple[int, np.ndarray, float]], vertices: np.ndarra
     return charts, images, stats
 
 
+def charts_to_frame(charts: list, shift: np.ndarray) -> list:
+    """Charts baked on re-centred poses (core/capture.py), moved back to the capture's frame."""
+    from dataclasses import replace
+
+    if not np.any(shift):
+        return charts
+    return [replace(c, origin=np.asarray(c.origin, np.float64) + shift,
+                    offset=float(c.offset - np.dot(c.normal, shift))) for c in charts]
+
+
 def bake_into(writer, keyframes, frames, planar, config, progress) -> dict:
     """The pipeline's texture step (``reconstruct --texture``): bake the planarized planes from
     the keyframes and stage the textures in ``writer``."""
@@ -58,6 +68,7 @@ def bake_into(writer, keyframes, frames, planar, config, progress) -> dict:
     charts, images, stats = bake_planes(planes, planar.vertices, planar.faces, planar.plane_id,
                                         views, params, config.memory_budget_bytes(),
                                         progress.update)
+    charts = charts_to_frame(charts, keyframes.origin_offset)
     return write_textures(writer, charts, images, stats, params,
                           {"views": len(views), "seconds": round(time.perf_counter() - start, 3)})
 
@@ -81,11 +92,14 @@ def bake_result(folder: str | Path, texel: float | None = None, progress=None) -
     if not capture_path.exists():
         raise CaptureError(f"{folder / 'report.json'}: the capture {capture_path} is not there "
                            "(moved or deleted?); textures are baked from the capture's images")
-    capture = read_capture(capture_path).scaled(config.scale)
+    shift = _origin_offset(report, folder)  # a result far from the origin: bake near it
+    capture = read_capture(capture_path).scaled(config.scale).recentred(shift)
     keep = _keyframe_indices(capture, report, folder)
     records, _, (vertices, faces, plane_id) = read_result(folder)
+    vertices = np.asarray(vertices, np.float64) - shift
     params = BakeParams(texel=config.texel if texel is None else float(texel))
-    planes = [(r["id"], np.asarray(r["normal"]), r["offset"]) for r in records]
+    planes = [(r["id"], np.asarray(r["normal"]), r["offset"] + float(np.dot(r["normal"], shift)))
+              for r in records]
     with ResultWriter(folder) as writer:
         _carry_result_files(folder, writer)
         frames = load_keyframe_depth(capture, keep, config)
@@ -93,6 +107,7 @@ def bake_result(folder: str | Path, texel: float | None = None, progress=None) -
                            config.memory_budget_bytes())
         charts, images, stats = bake_planes(planes, vertices, faces, plane_id, views, params,
                                             config.memory_budget_bytes(), progress)
+        charts = charts_to_frame(charts, shift)
         doc = write_textures(writer, charts, images, stats, params, {
             "views": len(views), "seconds": round(time.perf_counter() - start, 3)})
         writer.commit()
@@ -151,6 +166,19 @@ def _chart_size(points: np.ndarray, normal, offset: float, params: BakeParams):
     st = np.asarray(points, np.float64) @ np.stack([u, v], axis=1)
     ext = st.max(0) - st.min(0) + 2 * (params.margin + 2 * params.texel)
     return tuple(int(np.ceil(x / params.texel)) for x in ext)
+
+
+def _origin_offset(report: dict, folder: Path) -> np.ndarray:
+    """report.json's ``origin_offset`` (zeros in results without one), checked."""
+    value = report.get("origin_offset", [0.0, 0.0, 0.0])
+    try:
+        shift = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        shift = np.zeros(0)
+    if shift.shape != (3,) or not np.isfinite(shift).all():
+        raise CaptureError(f"{folder / 'report.json'}: origin_offset must be three numbers, "
+                           f"got {value!r}")
+    return shift
 
 
 def _remove_stale(folder: Path, keep: set[str]) -> None:
