@@ -176,3 +176,39 @@ def test_two_scene_smoke_run(tmp_path):
     r2 = subprocess.run(cmd[:-4] + ["--methods", "geometry", "--scenes", "1"], cwd=REPO,
                         capture_output=True, text=True, timeout=600, check=False)
     assert r2.returncode == 0 and "generating" not in r2.stderr
+
+
+def test_rescore_reproduces_the_workers_grouping_and_reports_a_broken_row(tmp_path,
+                                                                           box_room_capture):
+    """Regrouping a saved result with unchanged code gives the worker's own scores; a row whose
+    result folder lost its mesh.ply fails alone (exit 1)."""
+    from lab.evaluate import evaluate_scene
+    from tests.core.test_metrics import box_room_scene
+
+    scene = box_room_scene(tmp_path, box_room_capture)
+    rows = []
+    for name in ("a", "b"):
+        out = tmp_path / "results" / name
+        run = cli.run_worker(METHODS["geometry"], scene, out, timeout=300)
+        assert run["ok"], run["error"]
+        r = evaluate_scene(out, scene, n_points=20_000)
+        rows.append({"split": "val", "scene": name, "seed": len(rows), "preset": "box",
+                     "method": "geometry", "variant": "clean", "ok": True,
+                     "scene_dir": str(scene), "result_dir": str(out),
+                     "segmentation": r["segmentation"], "planar": r["planar"]})
+    (tmp_path / "results" / "b" / "mesh.ply").unlink()
+    run_json = tmp_path / "run.json"
+    run_json.write_text(json.dumps({"split": "val", "settings": {"points": 20_000, "seed": 0},
+                                    "rows": rows}))
+    out = tmp_path / "after.json"
+    r = subprocess.run([sys.executable, "-m", "lab.benchmark.rescore", str(run_json), str(out),
+                        "--results", str(tmp_path / "regrouped")], cwd=REPO,
+                       capture_output=True, text=True, timeout=600, check=False)
+    assert r.returncode == 1, r.stdout + r.stderr
+    doc = json.loads(out.read_text())
+    good, bad = doc["rows"]
+    assert good["ok"] and not bad["ok"] and "mesh.ply" in bad["error"]
+    assert good["segmentation"]["voi"] == pytest.approx(rows[0]["segmentation"]["voi"], abs=1e-9)
+    assert good["planar"]["chamfer"] == pytest.approx(rows[0]["planar"]["chamfer"], abs=1e-9)
+    assert (tmp_path / "regrouped" / "val" / "geometry" / "scene" / "planar_mesh.ply").is_file()
+    assert "| geometry | 1 (1 failed) |" in r.stdout and "walls" in r.stdout

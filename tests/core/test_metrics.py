@@ -300,12 +300,14 @@ def box_room_gt_mesh(spacing: float = 0.1):
     return merge(*parts)
 
 
-def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
+def box_room_scene(root, box_room_capture):
+    """The box room capture plus its GT as the generator writes it (planes_mesh.ply with the
+    seen vertices, planes.json with kinds): a scene folder lab/evaluate can score against."""
     import shutil
 
-    from tests.box_room import SIZE, render_depth
+    from tests.box_room import render_depth
 
-    scene = tmp_path / "scene"
+    scene = root / "scene"
     shutil.copytree(box_room_capture, scene)
     v, f, ids = box_room_gt_mesh()
     # Visibility as the generator records it: seen by some frame, depth-tested.
@@ -323,6 +325,14 @@ def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
     normals = [[0, 0, 1], [0, 0, -1]] + [[1, 0, 0]] * 4 + [[0, 0, 1]] + [[0, 1, 0]] * 4
     (scene / "gt" / "planes.json").write_text(json.dumps({"planes": [
         {"id": i, "kind": k, "normal": n} for i, (k, n) in enumerate(zip(kinds, normals))]}))
+    return scene
+
+
+def test_evaluate_cli_writes_json(tmp_path, box_room_capture):
+    from tests.box_room import SIZE
+
+    scene = box_room_scene(tmp_path, box_room_capture)
+    v, f, ids = box_room_gt_mesh()
     depth0 = cv2.imread(str(scene / "frame-000000.depth.png"), cv2.IMREAD_UNCHANGED)
     assert depth0.shape == SIZE[::-1]
 
