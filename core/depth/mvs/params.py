@@ -12,7 +12,12 @@ class MVSParams:
     n_bins: int = 64  # inverse-depth hypotheses
     min_depth: float = DEFAULT_DEPTH_RANGE[0]
     max_depth: float = DEFAULT_DEPTH_RANGE[1]
-    fine_bins: int = 9  # refinement sweep: per-pixel hypotheses over +-1 bin (0: none)
+    fine_bins: int = 9  # refinement sweep: per-pixel hypotheses (0: none)
+    # Coarse-to-fine: the first sweep on coarse_scale x coarse_scale pooled images (1: full
+    # size), the refinement at full size over +-fine_span coarse bins (docs/METHOD.md, Depth).
+    coarse_scale: int = 2
+    fine_span: float = 1.5
+    coarse_ncc_radius: int = 2  # the coarse sweep's NCC window radius (0: ncc_radius)
     n_sources: int = 6  # source views per keyframe (4-8; the paper's tuples are 1 + 7)
     target_baseline: float = 0.15  # metres; smaller and larger baselines score lower
     angle_scale_deg: float = 15.0  # sources turned by this much from the keyframe score 0.61x

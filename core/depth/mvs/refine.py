@@ -53,9 +53,10 @@ def winner_take_all(cost: torch.Tensor, inv_bins: torch.Tensor, ref: torch.Tenso
     return DepthEstimate(1.0 / inv, c1[0], margin[0], confident)
 
 
-def fine_hypotheses(depth: torch.Tensor, coarse_step: float, n: int) -> tuple[torch.Tensor, float]:
-    """(n, H*W) per-pixel inverse depths spanning +-1 coarse bin around ``depth`` (H, W), and
-    their step: the refinement sweep's hypotheses."""
-    step = 2.0 * coarse_step / (n - 1)
-    inv0 = (1.0 / depth).reshape(1, -1) - coarse_step
+def fine_hypotheses(depth: torch.Tensor, coarse_step: float, n: int,
+                    span: float = 1.0) -> tuple[torch.Tensor, float]:
+    """(n, H*W) per-pixel inverse depths spanning +-``span`` coarse bins around ``depth``
+    (H, W), and their step: the refinement sweep's hypotheses."""
+    step = 2.0 * span * coarse_step / (n - 1)
+    inv0 = (1.0 / depth).reshape(1, -1) - span * coarse_step
     return inv0 + step * torch.arange(n, device=depth.device, dtype=depth.dtype)[:, None], step

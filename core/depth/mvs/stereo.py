@@ -8,11 +8,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from ...errors import MemoryBudgetError
 from ...runtime import torch_threads
 from .consistency import consistent_views
-from .filters import guided_filter
+from .filters import guided_filter, local_std
 from .neighbours import select_sources
 from .params import MVSParams
 from .refine import fine_hypotheses, subbin_minimum, winner_take_all
@@ -52,27 +53,67 @@ def check_memory(n_images: int, n_refs: int, size: tuple[int, int], params: MVSP
     return choose_chunk(h, w, params, budget - held)
 
 
+def _pool(x: torch.Tensor, k: int) -> torch.Tensor:
+    """(..., H // k, W // k) block means of ``x`` (..., H, W)."""
+    shape = x.shape
+    y = F.avg_pool2d(x.reshape(-1, 1, shape[-2], shape[-1]), k)
+    return y.reshape(shape[:-2] + y.shape[-2:])
+
+
+def _pooled_K(K: torch.Tensor, k: int) -> torch.Tensor:
+    """Intrinsics (..., 3, 3) of images pooled in k x k blocks (block j's centre is full-size
+    pixel k j + (k - 1) / 2)."""
+    S = torch.tensor([1.0 / k, 1.0 / k, 1.0], dtype=K.dtype, device=K.device)
+    out = K * S[:, None]
+    out[..., :2, 2] -= (k - 1) / (2.0 * k)
+    return out
+
+
 def sweep_keyframe(ref: int, srcs: np.ndarray, images: Mapping[int, np.ndarray], Ks: np.ndarray,
                    poses: np.ndarray, params: MVSParams, chunk: int, dev: torch.device):
     """:class:`~core.depth.mvs.refine.DepthEstimate` of frame ``ref`` against frames ``srcs``: the
     sweep over all bins, then (``params.fine_bins`` > 0) a second sweep of per-pixel hypotheses
-    within +-1 bin of the first estimate, whose parabola gives the depth."""
+    around the first estimate, whose parabola gives the depth. With ``coarse_scale`` k > 1 the
+    first sweep runs on k x k pooled images (k^2 fewer pixels, and k times wider windows: more
+    texture for a plain wall) and only the second at full size, over +-``fine_span`` coarse bins."""
     t = lambda a, dt=torch.float64: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)
     grey = t(images[ref], torch.float32)
-    rel = np.linalg.inv(poses[srcs]) @ poses[ref]
+    src = t(np.stack([images[s] for s in srcs]), torch.float32)
+    rel = t(np.linalg.inv(poses[srcs]) @ poses[ref])
+    K_ref, K_src = t(Ks[ref]), t(Ks[srcs])
     inv_bins = t(inverse_depth_bins(params), torch.float32)
-    aggregate = lambda c: guided_filter(c, grey, params.guide_radius, params.guide_eps)
-    args = (grey, t(np.stack([images[s] for s in srcs]), torch.float32), t(Ks[ref]), t(Ks[srcs]),
-            t(rel))
-    cost = cost_volume(*args, inv_bins[:, None], params.ncc_radius, chunk, aggregate)
-    est = winner_take_all(cost, inv_bins, grey, params)
+    k = params.coarse_scale if params.fine_bins >= 3 else 1
+    c_grey, c_src, c_Kr, c_Ks = grey, src, K_ref, K_src
+    if k > 1:
+        c_grey, c_src, c_Kr, c_Ks = _pool(grey, k), _pool(src, k), _pooled_K(K_ref, k), \
+            _pooled_K(K_src, k)
+    radius = max(1, round(params.guide_radius / k))  # the same window on the scene
+    c_ncc = params.coarse_ncc_radius if k > 1 and params.coarse_ncc_radius else params.ncc_radius
+    cost = cost_volume(c_grey, c_src, c_Kr, c_Ks, rel, inv_bins[:, None], c_ncc, chunk,
+                       lambda c: guided_filter(c, c_grey, radius, params.guide_eps))
+    est = winner_take_all(cost, inv_bins, c_grey, params)
     del cost
-    if params.fine_bins >= 3:
-        coarse_step = float(inv_bins[1] - inv_bins[0])
-        hyp, step = fine_hypotheses(est.depth, coarse_step, params.fine_bins)
-        cost = cost_volume(*args, hyp, params.ncc_radius, chunk, aggregate)
-        _, _, inv, _ = subbin_minimum(cost, hyp[0].reshape(est.depth.shape), step)
-        est.depth = 1.0 / inv.clamp_min(1.0 / params.max_depth)
+    if params.fine_bins < 3:
+        return est
+    coarse_step = float(inv_bins[1] - inv_bins[0])
+    depth0 = est.depth
+    if k > 1:
+        depth0 = 1.0 / F.interpolate((1.0 / est.depth)[None, None], size=grey.shape,
+                                     mode="bilinear", align_corners=False)[0, 0]
+    span = params.fine_span if k > 1 else 1.0
+    hyp, step = fine_hypotheses(depth0, coarse_step, params.fine_bins, span)
+    cost = cost_volume(grey, src, K_ref, K_src, rel, hyp, params.ncc_radius, chunk,
+                       lambda c: guided_filter(c, grey, params.guide_radius, params.guide_eps))
+    _, c1, inv, interior = subbin_minimum(cost, hyp[0].reshape(depth0.shape), step)
+    est.depth = 1.0 / inv.clamp_min(1.0 / params.max_depth)
+    if k > 1:  # the coarse confidence, and the full-size match must agree with it
+        up = F.interpolate(est.confident[None, None].float(), size=grey.shape,
+                           mode="nearest")[0, 0] > 0.5
+        texture = local_std(grey, params.ncc_radius)
+        est.confident = (up & interior[0] & (c1[0] < params.max_cost)
+                         & (texture > params.min_texture))
+        est.cost = c1[0]
+        est.margin = F.interpolate(est.margin[None, None], size=grey.shape, mode="nearest")[0, 0]
     return est
 
 
