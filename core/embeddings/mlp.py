@@ -140,9 +140,11 @@ class EmbeddingMLP(nn.Module):
         super().__init__()
         p = params or MLPParams()
         self.encoding = HarmonicEncoding(p.n_frequencies, p.omega0)
+        # In-place ReLUs: no (points, hidden) output buffers to allocate; the same values and
+        # gradients (the backward pass tests the output's sign, which is the input's).
         self.net = nn.Sequential(
-            nn.Linear(self.encoding.out_dim, p.hidden), nn.ReLU(),
-            nn.Linear(p.hidden, p.hidden), nn.ReLU(),
+            nn.Linear(self.encoding.out_dim, p.hidden), nn.ReLU(inplace=True),
+            nn.Linear(p.hidden, p.hidden), nn.ReLU(inplace=True),
             nn.Linear(p.hidden, p.out_dim))
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:

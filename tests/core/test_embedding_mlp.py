@@ -219,3 +219,25 @@ def test_exact_pairs_stay_one_setting_away():
          .state_dict() for k in (0, 32, 32)]
     assert all(torch.equal(w[1][k], w[2][k]) for k in w[1])  # deterministic
     assert not all(torch.equal(w[0][k], w[1][k]) for k in w[0])
+
+
+def test_in_place_relus_train_the_same_weights_as_out_of_place_ones():
+    """The MLP's ReLUs run in place (no output buffers); the weights after training and the
+    embeddings equal those of the same MLP with ordinary ReLUs, and a snapshot embeds alike."""
+    params = MLPParams(pixels_per_frame=200, seed=5, num_threads=1)
+    trainers = [EmbeddingTrainer(params) for _ in range(2)]
+    for m in trainers[1].model.net:
+        if isinstance(m, torch.nn.ReLU):
+            assert m.inplace
+            m.inplace = False
+    for trainer in trainers:
+        for f in two_plane_frames():
+            trainer.add_keyframe(f.points, f.embeddings, f.normals)
+        trainer.step(5)
+    a, b = (t.model.state_dict() for t in trainers)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    floor, _wall = fresh_points()
+    snap = trainers[0].snapshot()
+    trainers[0].step(1)  # training on does not move the snapshot
+    assert np.array_equal(trainers[1].embed(floor), trainers[0].embed(floor, snap))
+    assert not np.array_equal(trainers[0].embed(floor), trainers[0].embed(floor, snap))
