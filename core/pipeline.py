@@ -23,7 +23,15 @@ from .results.writer import ResultWriter
 from .runtime import resolve_device
 
 STAGE_WEIGHTS = {"read": 1, "keyframes": 0.5, "depth": 4, "cues": 6, "fusion": 6, "mesh": 2,
-                 "embeddings": 8, "grouping": 4, "planarize": 1, "write": 1}
+                 "embeddings": 8, "grouping": 4, "planarize": 1, "texture": 4, "write": 1}
+
+
+def stage_weights(config: ReconstructionConfig) -> dict[str, float]:
+    """STAGE_WEIGHTS for a run of ``config``: without the texture stage unless it bakes (the
+    bar would jump over its share); ``texture`` is about a 100-keyframe room's bake."""
+    if config.texture:
+        return dict(STAGE_WEIGHTS)
+    return {k: v for k, v in STAGE_WEIGHTS.items() if k != "texture"}
 
 
 def reconstruct(capture_path: str | Path, out_dir: str | Path, config: ReconstructionConfig,

@@ -125,7 +125,7 @@ def parse_config(argv: list[str]) -> tuple[argparse.Namespace, ReconstructionCon
 
 def main(argv: list[str]) -> int:
     args, config = parse_config(argv)
-    progress = Progress(weights=_weights(config.online))
+    progress = Progress(weights=_weights(config))
     if config.online and config.color_intrinsics.strip():  # the online reader takes no override
         progress.error("--color-intrinsics is not supported with --online yet (run offline)")
         return 2
@@ -164,10 +164,11 @@ def main(argv: list[str]) -> int:
         return 1
 
 
-def _weights(online: bool = False) -> dict[str, float]:
-    if online:
+def _weights(config: ReconstructionConfig) -> dict[str, float]:
+    if config.online:
         from ..online.pipeline import STAGE_WEIGHTS
-    else:
-        from ..pipeline import STAGE_WEIGHTS
 
-    return STAGE_WEIGHTS
+        return STAGE_WEIGHTS
+    from ..pipeline import stage_weights
+
+    return stage_weights(config)

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import MemoryBudgetError
 from .charts import Chart
+from .resample import MARGIN, MAX_SIDE
 from .views import TextureViews
 
 SEEN, FILLED = 255, 254  # alpha of a texel a view saw, and of one filled from its neighbours
@@ -29,9 +30,9 @@ class BakeParams:
     """Texture baking parameters (docs/METHOD.md, Photo textures)."""
 
     texel: float = 0.01  # metres per texel
-    margin: float = 0.15  # metres baked beyond a plane's triangles (Close Gaps reaches 15 cm)
+    margin: float = MARGIN  # metres baked beyond a plane's triangles (Close Gaps reaches 15 cm)
     fill_limit: float = 0.05  # metres an unseen texel may be from a seen one to be filled
-    max_side: int = 8192  # texels per image side
+    max_side: int = MAX_SIDE  # texels per image side
     max_texels: int = 60_000_000  # texels over all planes
     depth_tolerance: float = 0.05  # metres between a texel and the view's depth...
     depth_tolerance_rel: float = 0.03  # ...or this fraction of the depth, whichever is larger
@@ -192,17 +193,17 @@ def _texels(charts: list[Chart], masks: list[np.ndarray]) -> _Texels:
 
 def _accumulate(texels: _Texels, views: TextureViews, params: BakeParams,
                 gains: np.ndarray, progress) -> tuple[np.ndarray, np.ndarray]:
-    sums = np.zeros((len(texels.chart), 3), np.float32)
+    sums = np.zeros((3, len(texels.chart)), np.float32)  # channel rows: faster scatters
     weights = np.zeros(len(texels.chart), np.float32)
     for v in range(len(views)):
         hit = _sample(texels, views, v, params)
         if hit is not None:
             idx, w, rgb = hit  # each texel once per view
-            sums[idx] += (w[:, None] * gains[v]) * rgb
+            sums[:, idx] += (w * gains[v][:, None]) * rgb.T
             weights[idx] += w
         if progress is not None and (v % 4 == 0 or v + 1 == len(views)):
             progress((v + 1) / len(views), f"texture: view {v + 1}/{len(views)}")
-    return sums, weights
+    return sums.T, weights
 
 
 def _sample(texels: _Texels, views: TextureViews, v: int, params: BakeParams):
@@ -215,29 +216,34 @@ def _sample(texels: _Texels, views: TextureViews, v: int, params: BakeParams):
     if len(idx) == 0:
         return None
     shift = -(t @ R)
-    cols = [texels.points[0][idx], texels.points[1][idx], texels.points[2][idx]]
-    z = cols[0] * R[0, 2] + cols[1] * R[1, 2] + cols[2] * R[2, 2] + shift[2]
-    front = np.flatnonzero(z > 0.05)
-    idx, z = idx[front], z[front]
-    cols = [c[front] for c in cols]
-    x = cols[0] * R[0, 0] + cols[1] * R[1, 0] + cols[2] * R[2, 0] + shift[0]
-    y = cols[0] * R[0, 1] + cols[1] * R[1, 1] + cols[2] * R[2, 1] + shift[1]
-    x /= z
-    y /= z
+    px, py, pz = texels.points[0][idx], texels.points[1][idx], texels.points[2][idx]
+    z = px * R[0, 2] + py * R[1, 2] + pz * R[2, 2] + shift[2]
+    x = px * R[0, 0] + py * R[1, 0] + pz * R[2, 0] + shift[0]
+    y = px * R[0, 1] + py * R[1, 1] + pz * R[2, 1] + shift[1]
+    inv = 1 / np.maximum(z, np.float32(0.05))  # texels behind the near plane fail ``front``
+    x *= inv
+    y *= inv
     hc, wc = views.colors[v].shape[:2]
     Kc, Kd = views.color_Ks[v].astype(np.float32), views.depth_Ks[v].astype(np.float32)
     uc = Kc[0, 0] * x + Kc[0, 1] * y + Kc[0, 2]
     vc = Kc[1, 1] * y + Kc[1, 2]
     depth = views.depths[v]
     hd, wd = depth.shape
-    ud = (Kd[0, 0] * x + Kd[0, 1] * y + Kd[0, 2] + 0.5).astype(np.int32)  # nearest pixel
-    vd = (Kd[1, 1] * y + Kd[1, 2] + 0.5).astype(np.int32)
-    keep = np.flatnonzero((uc >= 0) & (uc <= wc - 1) & (vc >= 0) & (vc <= hc - 1)
-                          & (ud >= 0) & (ud < wd) & (vd >= 0) & (vd < hd))
+    front = z > 0.05
+    if (hc, wc) == (hd, wd) and np.array_equal(Kc, Kd):  # colour in the depth camera (sensor)
+        keep = np.flatnonzero(front & (uc >= 0) & (uc <= wc - 1) & (vc >= 0) & (vc <= hc - 1))
+        ud = (uc[keep] + 0.5).astype(np.int32)  # nearest pixel
+        vd = (vc[keep] + 0.5).astype(np.int32)
+    else:
+        ud = (Kd[0, 0] * x + Kd[0, 1] * y + Kd[0, 2] + 0.5).astype(np.int32)
+        vd = (Kd[1, 1] * y + Kd[1, 2] + 0.5).astype(np.int32)
+        keep = np.flatnonzero(front & (uc >= 0) & (uc <= wc - 1) & (vc >= 0) & (vc <= hc - 1)
+                              & (ud >= 0) & (ud < wd) & (vd >= 0) & (vd < hd))
+        ud, vd = ud[keep], vd[keep]
     if len(keep) == 0:
         return None
     zk = z[keep]
-    pixel = vd[keep] * wd + ud[keep]
+    pixel = vd * wd + ud
     observed = depth.ravel()[pixel]
     tol = np.maximum(np.float32(params.depth_tolerance), params.depth_tolerance_rel * zk)
     agree = (observed > 0) & (np.abs(observed - zk) <= tol) & ~views.edges[v].ravel()[pixel]
@@ -253,12 +259,23 @@ def _sample(texels: _Texels, views: TextureViews, v: int, params: BakeParams):
     u, w_ = uc[keep], vc[keep]
     edge = np.minimum(np.minimum(u, wc - 1 - u), np.minimum(w_, hc - 1 - w_))
     fade = np.minimum(edge * np.float32(1 / max(1.0, params.border * wc)), 1)
-    weight = (cos / dist) ** params.power * fade * np.float32(views.sharpness[v])
+    weight = _power(cos / dist, params.power) * fade * np.float32(views.sharpness[v])
     good = (cos > params.min_cos) & (weight > 0)
     keep = keep[good]
     if len(keep) == 0:
         return None
     return idx[keep], weight[good], sample_image(views.colors[v], u[good], w_[good])
+
+
+def _power(x: np.ndarray, p: float) -> np.ndarray:
+    """``x ** p``, by repeated products for a small whole ``p`` (numpy's float power is 4x
+    slower than three products)."""
+    if p != int(p) or not 1 <= p <= 8:
+        return x ** p
+    out = x.copy()
+    for _ in range(int(p) - 1):
+        out *= x
+    return out
 
 
 def _visible_tiles(texels: _Texels, R, t, K, shape, far: float) -> np.ndarray:

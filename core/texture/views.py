@@ -30,11 +30,13 @@ class TextureViews:
     def __post_init__(self) -> None:
         if self.edges is None:
             self.edges = depth_edges(self.depths)
+        n = len(self.depths)  # computed once: the bake reads it per view
+        self._far = self.depths.reshape(n, -1).max(axis=1) if n else np.zeros(0, np.float32)
 
     @property
     def far(self) -> np.ndarray:
         """(N,) the farthest valid depth of each view (nothing beyond can be seen)."""
-        return self.depths.reshape(len(self.depths), -1).max(axis=1)
+        return self._far
 
     def __len__(self) -> int:
         return len(self.colors)

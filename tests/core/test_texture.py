@@ -56,7 +56,31 @@ def painted_result(repo_root, tmp_path_factory):
                          "--texture")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert lines[-1]["type"] == "done"
+    (out.parent / "progress.json").write_text(json.dumps(lines))  # for the progress test
     return out
+
+
+def test_progress_gives_the_texture_stage_its_share(painted_result):
+    """reconstruct --texture: the texture stage has its weight between planarize and write and
+    the bar never goes back; a run without --texture has no texture share to jump over."""
+    from core.config import ReconstructionConfig
+    from core.pipeline import stage_weights
+
+    lines = json.loads((painted_result.parent / "progress.json").read_text())
+    progress = [x for x in lines if x["type"] == "progress"]
+    values = [x["progress"] for x in progress]
+    assert values == sorted(values)
+    start = {}
+    for x in progress:
+        start.setdefault(x["stage"], x["progress"])
+    weights = stage_weights(ReconstructionConfig(texture=True))
+    total = sum(weights.values())
+    share = start["write"] - start["texture"]
+    assert abs(share - weights["texture"] / total) < 1e-3
+    assert share > 0.05  # the bake is a visible part of the bar
+    texture_lines = [x for x in progress if x["stage"] == "texture"]
+    assert len(texture_lines) > 2 and texture_lines[-1]["progress"] <= start["write"]
+    assert "texture" not in stage_weights(ReconstructionConfig())
 
 
 def texel_errors(result, plane_filter=None):
