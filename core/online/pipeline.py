@@ -31,6 +31,7 @@ from ..depth.sensor import depth_intrinsics, load_color_for_depth, load_depth
 from ..errors import CaptureError, EmptyResultError
 from ..imageio import working_size
 from ..progress import Progress
+from ..results.stale import clean_stale_partials, mark_owner
 from ..results.write import write_result
 from ..results.writer import OutputLock, ResultWriter
 from ..runtime import resolve_device, torch_threads
@@ -79,6 +80,8 @@ def write_update(out: Path, update: Update, capture: Capture, keep: list[int],
     """One result folder for ``update``: the offline format plus the online extras (the run
     already holds the lock on the output folder)."""
     with ResultWriter(out, lock=False) as writer:
+        if partial:  # the next run removes it if a SIGKILL stopped this one (core/results/stale)
+            mark_owner(writer.staging, "online-partial")
         summary = write_result(writer, capture, keep, config, update.mesh, update.planar,
                                update.embeddings, device, stage_seconds, {},
                                track_ids=update.track_ids,
@@ -98,6 +101,7 @@ def reconstruct_online(capture_path: str | Path, out_dir: str | Path,
     written: list[Path] = []
     try:
         with OutputLock(out_dir), torch_threads(1, device):  # one thread: faster when shared
+            clean_stale_partials(partials)  # a SIGKILLed run's, by their markers
             return _run(capture_path, out_dir, partials, config, progress, device, written)
     finally:
         _remove_partials(partials, written, created)

@@ -1,7 +1,8 @@
 """Generate one synthetic scene folder (the layout of docs/CONTRACTS.md, "Synthetic scene folder").
 
 Everything is written to a hidden temporary folder next to ``out`` and renamed into place at the
-end, so a failed run leaves no half-written scene. Everything except colour comes from the
+end, so a failed run leaves no half-written scene; a killed run's folder is removed by the next run
+(:func:`clean_stale`). Everything except colour comes from the
 analytic ray caster, so depth, instance masks and the ground truth agree exactly; the same seed and
 preset give byte-identical depth and ground truth (and colour, with the same renderer, samples and
 machine).
@@ -23,6 +24,7 @@ import cv2
 import numpy as np
 
 from core.results.ply import write_ply
+from core.results.stale import OWNER_MARKER, dead_owned, mark_owner
 
 from .camera import camera_path, intrinsics
 from .gt import Visibility, planes_table
@@ -64,9 +66,58 @@ _SCENE_FILE = re.compile(
 
 
 def _scene_files(folder: Path) -> list[str]:
-    """Every file under ``folder`` as a relative POSIX path."""
+    """Every file under ``folder`` as a relative POSIX path (not a staging folder's marker)."""
     return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
-                  if p.is_file() or p.is_symlink())
+                  if (p.is_file() or p.is_symlink()) and p != folder / OWNER_MARKER)
+
+
+STAGING, OLD = "synth-staging", "synth-old"  # owner markers (core/results/stale.py)
+
+
+def _hidden(out: Path, kind: str) -> Path:
+    """A new hidden folder beside ``out`` (``.NAME.tmp-PID-*``, ``.NAME.old-PID-*``), marked as
+    this run's so that the next run can remove it if this one is killed."""
+    tag = "tmp" if kind == STAGING else "old"
+    folder = Path(tempfile.mkdtemp(prefix=f".{out.name}.{tag}-{os.getpid()}-", dir=out.parent))
+    mark_owner(folder, kind, out=str(out))
+    return folder
+
+
+def clean_stale(parent: Path) -> list[str]:
+    """Undo what killed synth runs left in ``parent`` (markers naming a dead owner only): an old
+    scene moved aside is put back when its folder is gone, a user's files carried into a staging
+    folder go back to their scene, then those folders are removed. Returns what was done."""
+    done = []
+    for kind, pattern in ((OLD, ".*.old-*"), (STAGING, ".*.tmp-*")):
+        for folder in sorted(parent.glob(pattern)):
+            owner = dead_owned(folder, (kind,))
+            out = Path(str(owner.get("out", ""))) if owner else None
+            if out is None or out.parent != parent:
+                continue
+            if kind == OLD and (folder / out.name).is_dir() and not out.exists():
+                os.replace(folder / out.name, out)
+                done.append(f"restored {out.name}")
+            elif kind == STAGING:
+                done += _put_back(folder, out)
+            shutil.rmtree(folder, ignore_errors=True)
+            done.append(f"removed {folder.name}")
+    return done
+
+
+def _put_back(staging: Path, out: Path) -> list[str]:
+    """Files a killed publish had carried from ``out`` into ``staging`` (those the staged
+    report does not list), moved back."""
+    try:
+        listed = set(json.loads((staging / "gt" / "report.json").read_text())["files"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return []  # no report yet: nothing was carried (that starts after it is written)
+    moved = []
+    for rel in _scene_files(staging):
+        if rel not in listed and out.is_dir() and not (out / rel).exists():
+            (out / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(staging / rel, out / rel)
+            moved.append(f"put back {rel}")
+    return moved
 
 
 def _written_by_synth(old: Path) -> set[str]:
@@ -93,15 +144,17 @@ def _publish(staging: Path, out: Path) -> None:
                 if rel not in ours and rel not in new:
                     (staging / rel).parent.mkdir(parents=True, exist_ok=True)
                     os.replace(out / rel, staging / rel)
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            old = _hidden(out, OLD)
             os.replace(out, old / out.name)
             os.replace(staging, out)
+            (out / OWNER_MARKER).unlink(missing_ok=True)
             shutil.rmtree(old, ignore_errors=True)
             return
         else:
             raise FileExistsError(
                 f"{out} exists and is not a synthetic scene; choose another folder")
     os.replace(staging, out)
+    (out / OWNER_MARKER).unlink(missing_ok=True)
 
 
 def build(seed: int, preset: str, frames: int, size: tuple[int, int]):
@@ -142,6 +195,7 @@ def generate_scene(out: str | os.PathLike, seed: int, preset: str = "default", f
     report_progress = progress or (lambda f, m: None)
     out = Path(out).expanduser().resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale(out.parent)  # a killed run's staging (by its marker, owner dead)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
 
@@ -165,7 +219,7 @@ def generate_scene(out: str | os.PathLike, seed: int, preset: str = "default", f
     scene.exposure = exposure + (CYCLES_EXPOSURE_OFFSET if renderer == "cycles" else 0.0)
     seconds["exposure"] = time.perf_counter() - t
 
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    staging = _hidden(out, STAGING)
     try:
         (staging / "gt" / "instances").mkdir(parents=True)
         if depth_noise:
