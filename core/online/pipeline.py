@@ -2,7 +2,8 @@
 
 Keyframes stream in (``core.online.stream``); each goes through
 :class:`core.online.reconstructor.OnlineReconstructor`; every ``config.online_every`` keyframes
-the planes are updated and an intermediate result folder is written, atomically
+the planes are updated and an intermediate result folder is written, both in a background thread
+that no keyframe waits for (``core.online.partials``), atomically
 (``core.results.writer.ResultWriter``, the offline format of
 ``core.results.write.write_result``), to ``DIR/partials/NNNNN`` (NNNNN = keyframes so far; the
 two newest are kept, so a reader never sees a folder being replaced), and a progress line with
@@ -35,6 +36,7 @@ from ..results.stale import clean_stale_partials, mark_owner
 from ..results.write import write_result
 from ..results.writer import OutputLock, ResultWriter
 from ..runtime import resolve_device, torch_threads
+from .partials import Partials, record_stability
 from .reconstructor import OnlineReconstructor, Update
 from .stream import StreamOptions, keyframe_stream
 from .timing import summarise
@@ -64,10 +66,10 @@ def _load(sk, config: ReconstructionConfig, n: int):
     return color, depth, depth_intrinsics(frame, size), frame.cam_to_world
 
 
-def _online_report(rec: OnlineReconstructor, stability: list, config: ReconstructionConfig) -> dict:
+def _online_report(timings: list[dict], stability: list, config: ReconstructionConfig) -> dict:
     changed = [s["changed_fraction"] for s in stability if s["changed_fraction"] is not None]
-    return {"every": config.online_every, "keyframe_seconds": rec.timings,
-            "summary_ms": summarise(rec.timings),
+    return {"every": config.online_every, "keyframe_seconds": timings,
+            "summary_ms": summarise(timings),
             "label_stability": {
                 "updates": stability,
                 "median_changed_fraction": float(np.median(changed)) if changed else None,
@@ -99,12 +101,26 @@ def reconstruct_online(capture_path: str | Path, out_dir: str | Path,
     partials = out_dir / PARTIALS
     created = not partials.exists()
     written: list[Path] = []
+    recs: list[OnlineReconstructor] = []
     try:
         with OutputLock(out_dir), torch_threads(1, device):  # one thread: faster when shared
             clean_stale_partials(partials)  # a SIGKILLed run's, by their markers
-            return _run(capture_path, out_dir, partials, config, progress, device, written)
+            try:
+                return _run(capture_path, out_dir, partials, config, progress, device, written,
+                            recs)
+            finally:
+                for rec in recs:  # its planes thread may still be writing a partial
+                    _close_quietly(rec)
     finally:
         _remove_partials(partials, written, created)
+
+
+def _close_quietly(rec: OnlineReconstructor) -> None:
+    """Stop the reconstructor's threads; an error there after the run's own is not raised."""
+    try:
+        rec.close()
+    except Exception:  # noqa: BLE001 - the run's own error (or result) is the one to report
+        pass
 
 
 def _remove_partials(partials: Path, written: list[Path], created: bool) -> None:
@@ -119,31 +135,33 @@ def _remove_partials(partials: Path, written: list[Path], created: bool) -> None
             pass
 
 
-def _fresh(path: Path) -> Path:
-    """``path``, or ``path.1``, ``path.2``... when something not written by this run is there."""
-    candidate, k = path, 0
-    while candidate.exists() or candidate.is_symlink():
-        k += 1
-        candidate = path.with_name(f"{path.name}.{k}")
-    return candidate
-
-
 def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConfig,
-         progress: Progress, device: str, written: list[Path]) -> dict:
+         progress: Progress, device: str, written: list[Path],
+         recs: list[OnlineReconstructor]) -> dict:
     progress.stage("read", "waiting for frames" if config.follow else "reading the capture")
+    pubs: list[Partials] = []
+
+    def idle(seconds: float) -> None:  # a followed folder waiting for frames: announce meanwhile
+        for pub in pubs:
+            pub.announce()
+        time.sleep(seconds)
+
     stream = keyframe_stream(capture_path, config.keyframe_translation, config.keyframe_rotation,
                              config.max_keyframes, config.scale,
-                             StreamOptions(follow=config.follow, idle_timeout=config.idle_timeout))
+                             StreamOptions(follow=config.follow, idle_timeout=config.idle_timeout),
+                             sleep=idle)
     names: list[str] = []
     keep: list[int] = []
-    rec, update, capture = None, None, None
+    rec, update, capture, pub = None, None, None, None
     shift = np.zeros(3)  # re-centring (core/capture.py), from the first keyframe's position
-    stability: list[dict] = []
     total = None
     for sk in stream:
         if rec is None:
             progress.stage("online", "online reconstruction")
             rec = _reconstructor(config, config_provider(config, names, sk.capture.root), device)
+            recs.append(rec)
+            pub = Partials(rec, partials, written, progress, KEEP_PARTIALS)
+            pubs.append(pub)
             shift = origin_offset(sk.frame.cam_to_world[:3, 3])
             if not config.follow:
                 total = len(sk.capture.frames)
@@ -158,38 +176,42 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
         n = len(names)
         frac = sk.frame_index / total if total else n / (n + 10)
         progress.update(frac, f"keyframe {n} ({sk.frame.name})")
-        if n % max(1, config.online_every) == 0:
-            update = _update(rec, stability, n)
-            if update is not None and len(update.track_ids):
-                out = _fresh(partials / f"{n:05d}")
-                t = time.perf_counter()
-                written.append(out)
-                write_update(out, update, capture.recentred(shift), keep, config,
-                             device, progress.stage_seconds, _online_report(rec, stability, config),
-                             partial=True)
-                rec.timings[-1]["write"] = time.perf_counter() - t
-                for old in written[:-KEEP_PARTIALS]:
-                    shutil.rmtree(old, ignore_errors=True)
-                del written[:-KEEP_PARTIALS]
-                progress.partial(str(out), n, len(update.track_ids))
+        if n % max(1, config.online_every) == 0:  # in the planes thread, off the keyframe path
+            pub.request(n, _partial_writer(rec, n, capture.recentred(shift), list(keep), config,
+                                           device, dict(progress.stage_seconds)))
+        pub.announce()
     if rec is None:
         raise EmptyResultError(f"{capture_path}: no keyframes arrived")
+    update = pub.announce(wait=True)
+    stability = pub.stability
     if len(names) % max(1, config.online_every) != 0 or update is None:
         update = _update(rec, stability, len(names))
+    rec.close()
     if update is None or len(update.track_ids) == 0:
         raise EmptyResultError("no planes were found in the reconstructed mesh")
     progress.stage("write", "writing results")
     progress.end()
     summary = write_update(out_dir, update, capture.recentred(shift), keep, config, device,
                            progress.stage_seconds,
-                           _online_report(rec, stability, config), partial=False)
+                           _online_report(rec.timings, stability, config), partial=False)
     progress.done(str(out_dir), summary)
     return summary
 
 
 def _update(rec: OnlineReconstructor, stability: list, keyframes: int) -> Update | None:
     update = rec.update()
-    if update is not None:
-        stability.append({"keyframes": keyframes, "planes": int(len(update.track_ids)),
-                          "changed_fraction": update.changed_fraction})
+    record_stability(stability, update, keyframes)
     return update
+
+
+def _partial_writer(rec: OnlineReconstructor, keyframes: int, capture: Capture, keep: list[int],
+                    config: ReconstructionConfig, device: str, stage_seconds: dict):
+    """The writer of the partial folder after ``keyframes`` keyframes (core.online.partials),
+    with what the run knew then."""
+
+    def write(out: Path, update: Update, stability: list[dict]) -> None:
+        timings = [dict(t) for t in rec.timings[:keyframes]]
+        write_update(out, update, capture, keep, config, device, stage_seconds,
+                     _online_report(timings, stability, config), partial=True)
+
+    return write
