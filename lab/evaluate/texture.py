@@ -28,6 +28,7 @@ from core.config import ReconstructionConfig, config_fields
 from core.depth.keyframes import load_keyframe_depth
 from core.depth.sensor import load_color_for_depth
 from core.readers import read_capture
+from core.readers.color_intrinsics import with_color_intrinsics
 from core.texture.bake import BakeParams, sample_image
 from core.texture.result import bake_planes
 from core.texture.views import load_views
@@ -42,7 +43,8 @@ def evaluate_result(folder: Path, every: int = 5, params: BakeParams | None = No
     report = json.loads((folder / "report.json").read_text())
     known = {f.name for f in config_fields()}
     config = ReconstructionConfig(**{k: v for k, v in report["config"].items() if k in known})
-    capture = read_capture(report["capture"]).scaled(config.scale)
+    capture = with_color_intrinsics(read_capture(report["capture"]), config.color_intrinsics)
+    capture = capture.scaled(config.scale)
     index = {f.name: i for i, f in enumerate(capture.frames)}
     held = [i for i in range(len(capture.frames)) if i % every == 0]
     bake_keep = [index[n] for n in report["keyframes"] if index[n] % every != 0]
