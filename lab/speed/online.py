@@ -32,16 +32,17 @@ from .inputs import Frames
 VARIANTS = {"before": {"pairs_per_pixel": 0, "overlap_mlp": False, "background_planes": False},
             "overlap": {"background_planes": False},
             "product": {}}
+# OnlineReconstructor fields a variant may set (the rest of a change is the MLP's).
+THREAD_FIELDS = ("overlap_mlp", "background_planes", "planes_nice", "max_queued_updates")
 
 
 def _reconstructor(config: ReconstructionConfig, change: dict) -> OnlineReconstructor:
     mlp = config.online_mlp_params("cpu")
     if "pairs_per_pixel" in change:
         mlp = replace(mlp, pairs_per_pixel=change["pairs_per_pixel"])
+    threads = {k: v for k, v in change.items() if k in THREAD_FIELDS}
     return OnlineReconstructor(config.tsdf_params(), mlp, config.online_plane_params(),
-                               make_provider(config.cues), "cpu", config.max_depth,
-                               overlap_mlp=change.get("overlap_mlp", True),
-                               background_planes=change.get("background_planes", True))
+                               make_provider(config.cues), "cpu", config.max_depth, **threads)
 
 
 def online_section(frames: Frames, config: ReconstructionConfig, keyframes: int = 30,
