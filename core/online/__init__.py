@@ -7,5 +7,6 @@
   merge, connected components, propagation and small-plane removal;
 - :mod:`core.online.tracking`: stable plane ids by Hungarian matching between updates;
 - :mod:`core.online.pipeline`: ``python -m core reconstruct ... --online``, partial results;
+- :mod:`core.online.partials`: the planes updates and partial folders made in the planes thread;
 - :mod:`core.online.timing`: the per-keyframe timing table (``python -m core.online.timing``).
 """
