@@ -119,7 +119,12 @@ def render_planes(copy: Path, K, pose, size: tuple[int, int], samples: int, png:
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = samples
-    scene.cycles.use_denoising = bool(getattr(bpy.app.build_options, "openimagedenoise", False))
+    import _cycles  # Cycles' own module: says whether OpenImageDenoise is built in
+
+    denoise = bool(getattr(_cycles, "with_openimagedenoise", False))
+    scene.cycles.use_denoising = denoise
+    if denoise:
+        scene.cycles.denoiser = "OPENIMAGEDENOISE"
     scene.view_settings.view_transform = "Standard"
     world = scene.world or bpy.data.worlds.new("World")
     scene.world = world
