@@ -19,12 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import AirPlanesError
 from ..planes.kinds import kind_name
 from ..polygons.export import planes_document, write_planes_document
 from ..polygons.gaps import close_gaps
 from ..polygons.outline import PlanePolygon, mesh_polygons
 from ..results.ply import read_ply
-from ..results.writer import os_error_text
+from ..results.writer import check_output_file, os_error_text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,6 +64,7 @@ def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     try:
         start = time.perf_counter()
+        check_output_file(args.out)  # before the tracing: not RESULT/planes.json, not a folder
         records, up, (vertices, faces, plane_id) = read_result(Path(args.result))
         per_plane = [plane_polygons(vertices, faces, plane_id, rec, args.tolerance)
                      for rec in records]
@@ -72,7 +74,7 @@ def main(argv: list[str]) -> int:
                                             args.min_angle), [len(ps) for ps in per_plane])
         doc = planes_document(per_plane, records, up=up)
         write_planes_document(args.out, doc)
-    except ValueError as exc:
+    except (ValueError, AirPlanesError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CaptureError
+from ..errors import CaptureError, OutputError
+from ..results.writer import check_output_file
 from .common import as_matrix, number, read_json
 
 DATAPARSER_JSON = "dataparser_transforms.json"
@@ -132,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
                              "the one in planes.json's capture folder")
     args = parser.parse_args(argv)
     try:
+        for flag, value in (("--out", args.out), ("--mesh", args.mesh)):
+            if value:  # not a folder, not one of a result's own files
+                check_output_file(value, flag)
         planes_path = Path(args.result) / "planes.json"
         result = read_json(planes_path)
         transforms = Path(args.transforms) if args.transforms else \
@@ -143,9 +147,9 @@ def main(argv: list[str] | None = None) -> int:
                                      "planes": planes})
         if args.mesh:
             _write_mesh(Path(args.result) / "planar_mesh.ply", Path(args.mesh), M)
-    except CaptureError as exc:
+    except (CaptureError, OutputError) as exc:  # a failure (1); a bad command line is 2
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return 1
     return 0
 
 

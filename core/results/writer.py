@@ -219,6 +219,25 @@ def check_output_folder(out_dir: Path) -> None:
                 "or a new folder")
 
 
+def check_output_file(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """Refuse an output file that cannot be written or would damage a result: a folder, a path
+    under a file, or one of a result folder's own files (``--out RESULT/planes.json``)."""
+    path = Path(path).expanduser()
+    if path.is_dir():
+        raise OutputError(f"{flag} {path} is a folder; give a file name in it")
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputError(f"{flag} {path}: {ancestor} is a file, not a folder")
+    if path.parent.is_dir() and _is_result(path.parent):
+        own = (_manifest_names(path.parent) or set()) | set(RESULT_FILES) | {MANIFEST}
+        if path.name in own:
+            raise OutputError(f"{flag} {path} is a file of the result in {path.parent}; writing "
+                              "it would damage that result: choose another name")
+    return path
+
+
 def _is_result(folder: Path) -> bool:
     if (folder / MANIFEST).is_file():
         return True

@@ -1,7 +1,8 @@
 """#16's fuzzing harness (tests/core/test_fuzz_inputs.py) over the readers of #18: each capture,
 written by its reader test, damaged at random (files deleted, JSON values changed, text and bytes
 mutated, images resized or re-encoded), gives a capture or a clear error, never a traceback or a
-hang. ``AIRPLANES_FUZZ_EXAMPLES=500`` runs more cases."""
+hang. ``AIRPLANES_FUZZ_EXAMPLES=500`` runs more cases; ``AIRPLANES_FUZZ_REPORT=FILE`` writes the
+outcome counts."""
 
 from __future__ import annotations
 
@@ -16,10 +17,11 @@ from hypothesis import strategies as st  # noqa: E402
 
 from core.errors import AirPlanesError  # noqa: E402
 from core.readers import read_capture  # noqa: E402
-from tests.core.test_fuzz_inputs import (  # noqa: E402
+from tests.core.test_fuzz_inputs import (  # noqa: E402, F401 (_report: the counts' JSON)
     FUZZ,
     _count,
     _load_frames,
+    _report,
     mutate_folder,
     no_hang,
     scratch,

@@ -136,6 +136,32 @@ def test_polygons_unknown_ply_type_deep_json_and_bad_flags(repo_root, tmp_path):
     assert proc.returncode == 2 and "--tolerance" in proc.stderr
 
 
+def test_file_outputs_never_overwrite_a_result_and_name_a_bad_path(repo_root, tmp_path):
+    """``--out RESULT/planes.json`` (polygons) or ``--mesh RESULT/planar_mesh.ply`` (nerfstudio
+    frame) would replace the result's own file with another format: refused, the result intact;
+    a folder or a path under a file is named as such."""
+    folder = _result(tmp_path / "r")
+    (folder / "report.json").write_text(json.dumps({"complete": True}))
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    (tmp_path / "file").write_text("x")
+    for out, message in [(folder / "planes.json", "is a file of the result"),
+                         (folder / "report.json", "is a file of the result"),
+                         (tmp_path, "is a folder"), (tmp_path / "file" / "p.json", "not a folder")]:
+        proc, _ = run(repo_root, "polygons", folder, "--out", out)
+        assert proc.returncode == 1 and message in proc.stderr and str(out) in proc.stderr
+        assert "Traceback" not in proc.stderr
+    dataparser = tmp_path / "dp.json"
+    dataparser.write_text(json.dumps({"transform": np.eye(4)[:3].tolist(), "scale": 1.0}))
+    proc = subprocess.run([sys.executable, "-m", "core.readers.nerfstudio_frame", str(folder),
+                           str(dataparser), "--out", str(tmp_path / "ns.json"), "--mesh",
+                           str(folder / "planar_mesh.ply")], cwd=repo_root, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 1 and "--mesh" in proc.stderr and "file of the result" in proc.stderr
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    proc, _ = run(repo_root, "polygons", folder, "--out", folder / "polygons.json")
+    assert proc.returncode == 0, proc.stderr  # a new file in the folder is fine
+
+
 def test_ply_reader_names_what_is_wrong(tmp_path):
     folder = _result(tmp_path / "r")
     path = folder / "planar_mesh.ply"

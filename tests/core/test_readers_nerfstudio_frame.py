@@ -126,7 +126,7 @@ def test_cli_writes_the_planes_in_nerfstudio_frame(tmp_path):
     done = subprocess.run([sys.executable, "-m", "core.readers.nerfstudio_frame", str(result),
                            str(bad), "--out", str(out)], cwd=REPO, capture_output=True, text=True,
                           timeout=60)
-    assert done.returncode == 2 and "bad.json: missing 'scale'" in done.stderr
+    assert done.returncode == 1 and "bad.json: missing 'scale'" in done.stderr  # failure: 1
 
 
 def test_malformed_dataparser_names_the_file(tmp_path):
