@@ -128,7 +128,9 @@ def validate_pose(pose: np.ndarray, where: str, tol: float = 1e-3) -> np.ndarray
     if not np.all(np.isfinite(pose)):
         raise CaptureError(f"{where}: pose contains non-finite values (NaN or inf)")
     R = pose[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > tol or abs(np.linalg.det(R) - 1.0) > tol:
+    with np.errstate(over="ignore", invalid="ignore"):  # huge entries: refused below, quietly
+        bad = np.abs(R.T @ R - np.eye(3)).max() > tol or abs(np.linalg.det(R) - 1.0) > tol
+    if bad:
         raise CaptureError(
             f"{where}: pose is not a rigid transform (rotation part is not orthonormal)")
     if np.abs(pose[3] - [0, 0, 0, 1]).max() > tol:

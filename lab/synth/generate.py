@@ -196,6 +196,10 @@ def generate_scene(out: str | os.PathLike, seed: int, preset: str = "default", f
     out = Path(out).expanduser().resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     clean_stale(out.parent)  # a killed run's staging (by its marker, owner dead)
+    if out.exists() and not (out.is_dir() and (not any(out.iterdir())
+                                               or (out / "gt" / "report.json").is_file())):
+        raise FileExistsError(  # before rendering, not after (_publish checks again)
+            f"{out} exists and is not a synthetic scene; choose another folder")
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
 

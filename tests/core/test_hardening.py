@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 from lab.synth.generate import generate_scene
 
@@ -62,6 +63,21 @@ def test_synth_regenerating_keeps_files_it_did_not_write(tmp_path):
     assert set(report["files"]) <= {p.relative_to(out).as_posix() for p in out.rglob("*")
                                     if p.is_file()}
     assert json.loads((out / "gt" / "report.json").read_text())["seed"] == 2
+
+
+def test_synth_refuses_a_folder_that_is_not_a_scene_before_rendering(tmp_path, capsys):
+    from lab.synth.cli import main as synth_main
+
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("mine")
+    (tmp_path / "file").write_text("x")
+    for out in (tmp_path / "mine", tmp_path / "file"):
+        start = time.monotonic()  # rendering 400 frames first took minutes
+        assert synth_main([str(out), "--seed", "1", "--frames", "400", "--renderer", "raster"]) == 1
+        assert "is not a synthetic scene" in capsys.readouterr().err
+        assert time.monotonic() - start < 30
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "mine"]
 
 
 def test_synth_flags_are_range_checked_at_parse_time(tmp_path, capsys):
