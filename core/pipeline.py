@@ -18,6 +18,7 @@ from .imageio import load_color
 from .keyframes import select_keyframes
 from .progress import Progress
 from .readers import read_capture
+from .readers.color_intrinsics import with_color_intrinsics
 from .results.write import write_result
 from .results.writer import ResultWriter
 from .runtime import resolve_device
@@ -44,7 +45,8 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
     device = resolve_device(config.device)
     with ResultWriter(out_dir) as writer:
         progress.stage("read", "reading the capture")
-        capture = read_capture(capture_path).scaled(config.scale).recentred()  # float32-safe
+        capture = with_color_intrinsics(read_capture(capture_path), config.color_intrinsics)
+        capture = capture.scaled(config.scale).recentred()  # float32-safe
 
         progress.stage("keyframes", "selecting keyframes")
         keep = select_keyframes(capture.poses(), config.keyframe_translation,
