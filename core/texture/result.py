@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -100,6 +101,7 @@ def bake_result(folder: str | Path, texel: float | None = None, progress=None) -
     params = BakeParams(texel=config.texel if texel is None else float(texel))
     planes = [(r["id"], np.asarray(r["normal"]), r["offset"] + float(np.dot(r["normal"], shift)))
               for r in records]
+    earlier = _earlier_images(folder)
     with ResultWriter(folder) as writer:
         _carry_result_files(folder, writer)
         frames = load_keyframe_depth(capture, keep, config)
@@ -111,7 +113,7 @@ def bake_result(folder: str | Path, texel: float | None = None, progress=None) -
         doc = write_textures(writer, charts, images, stats, params, {
             "views": len(views), "seconds": round(time.perf_counter() - start, 3)})
         writer.commit()
-    _remove_stale(folder, {p["image"] for p in doc["planes"]})
+    _remove_stale(folder, earlier - {p["image"] for p in doc["planes"]})
     return doc
 
 
@@ -181,11 +183,22 @@ def _origin_offset(report: dict, folder: Path) -> np.ndarray:
     return shift
 
 
-def _remove_stale(folder: Path, keep: set[str]) -> None:
-    """Images of an earlier bake that the new ``textures.json`` no longer lists."""
-    for path in folder.glob("texture_*.png"):
-        if path.name not in keep and path.name != INDEX:
-            path.unlink(missing_ok=True)
+def _earlier_images(folder: Path) -> set[str]:
+    """The images the result's earlier bake wrote: its ``textures.json`` lists them (names as
+    this module writes them, nothing with a path in it)."""
+    try:
+        with open(folder / INDEX, encoding="utf-8") as fh:
+            names = {str(p["image"]) for p in json.load(fh)["planes"]}
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):
+        return set()
+    return {n for n in names if re.fullmatch(r"texture_\d+\.png", n)}
+
+
+def _remove_stale(folder: Path, stale: set[str]) -> None:
+    """Images of an earlier bake that the new ``textures.json`` no longer lists (never a file
+    the bake did not write: a user's ``texture_*.png`` stays)."""
+    for name in stale:
+        (folder / name).unlink(missing_ok=True)
 
 
 __all__ = ["bake_planes", "bake_into", "bake_result", "image_name"]

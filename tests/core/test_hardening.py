@@ -92,3 +92,22 @@ def test_synth_flags_are_range_checked_at_parse_time(tmp_path, capsys):
             synth_main(argv)
         assert stop.value.code == 2 and f"argument {flag}: " in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_rebaking_textures_keeps_a_users_texture_named_files(repo_root, box_room_capture,
+                                                             tmp_path):
+    """``python -m core texture`` removes only images its earlier bake listed: a user's
+    ``texture_*.png`` in the result folder stays (it removed every unlisted one)."""
+    out = tmp_path / "result"
+    proc, _ = run_worker(repo_root, box_room_capture, "--out", out, "--method", "geometry",
+                         "--max-keyframes", 4, "--texture")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (out / "texture_mine.png").write_bytes(b"mine")
+    (out / "texture_999.png").write_bytes(b"mine too")
+    proc = subprocess.run([sys.executable, "-m", "core", "texture", str(out), "--texel", "0.03"],
+                          cwd=repo_root, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (out / "texture_mine.png").read_bytes() == b"mine"
+    assert (out / "texture_999.png").read_bytes() == b"mine too"
+    listed = {p["image"] for p in json.loads((out / "textures.json").read_text())["planes"]}
+    assert listed and all((out / name).is_file() for name in listed)
