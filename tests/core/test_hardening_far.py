@@ -140,3 +140,40 @@ def test_online_far_capture_partial_in_its_own_frame(repo_root, far_capture, tmp
     for plane in staged["planes"]:
         n = np.asarray(plane["normal"])
         assert abs(n @ np.subtract(plane["centroid"], SHIFT) + plane["offset"] + n @ SHIFT) < 1e-6
+
+
+def test_recentring_round_trips_for_any_far_position():
+    """Property (Hypothesis): for cameras anywhere within 1e9 m, the re-centred positions lie
+    within OFFSET_STEP / 2 plus the capture's own extent of the origin, the offset is whole
+    multiples of OFFSET_STEP, and offset + local gives the positions back to float64's rounding;
+    plane offsets and centroids come back the same way."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from core.capture import FAR_FROM_ORIGIN, OFFSET_STEP
+    from core.results.write import plane_to_frame
+
+    coord = st.floats(-1e9, 1e9, allow_nan=False)
+
+    @settings(max_examples=200, deadline=None, database=None)
+    @given(centre=st.tuples(coord, coord, coord), spread=st.floats(0.0, 50.0),
+           seed=st.integers(0, 2**31))
+    def check(centre, spread, seed):
+        rng = np.random.default_rng(seed)
+        pos = np.asarray(centre) + rng.uniform(-spread, spread, (5, 3))
+        offset = origin_offset(pos)
+        if np.abs(pos).max() < FAR_FROM_ORIGIN:
+            assert not offset.any()
+            return
+        assert np.all(offset % OFFSET_STEP == 0)
+        local = pos - offset
+        assert np.abs(local).max() <= OFFSET_STEP / 2 + 2 * spread + 1e-6
+        np.testing.assert_allclose(local + offset, pos, rtol=0, atol=1e-6)
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        d_local = -float(n @ local[0])  # the plane through the first camera, in the local frame
+        d, c = plane_to_frame(n[None], np.array([d_local]), local[:1], offset)
+        assert abs(float(n @ pos[0]) + d[0]) <= 1e-14 * max(1.0, np.abs(pos[0]).max())
+        np.testing.assert_allclose(c[0], pos[0], rtol=0, atol=1e-6)
+
+    check()
