@@ -202,6 +202,13 @@ class ReconstructionConfig:
     join_seen_fraction: float = option(
         0.1, "occlusion join: parts stay apart when more than this share of the points of their "
              "gap was seen empty by some keyframe", group="grouping", min=0.0, max=1.0)
+    refit_rounds: int = option(
+        4, "global refit after grouping: rounds relabelling every vertex by plane distance, "
+           "normal (and embedding) cost plus a smoothness cost over mesh edges (0: off)",
+        group="grouping", min=0, max=100)
+    refit_smoothness: float = option(
+        2.0, "global refit: cost of a mesh edge whose two ends get different planes",
+        group="grouping", min=0.0, max=100.0)
     # Online mode (docs/METHOD.md, Online).
     online: bool = option(False, "incremental: keyframes in order, planes by mean-shift, a "
                                  "partial result every --online-every keyframes (method "
@@ -283,7 +290,9 @@ class ReconstructionConfig:
 
         return GroupingParams(seed=self.seed, embedding_radius=self.embedding_radius,
                               embedding_normal_threshold=self.embedding_normal_threshold,
-                              merge_embedding_distance=self.merge_embedding_distance)
+                              merge_embedding_distance=self.merge_embedding_distance,
+                              refit_rounds=self.refit_rounds,
+                              refit_smoothness=self.refit_smoothness)
 
     def join_params(self):
         """Occlusion-aware joining of coplanar parts (core/planes/occlusion.py); None when off."""

@@ -11,8 +11,9 @@ One module serves both methods; they differ only in the RANSAC inlier test and t
 
 A hypothesis is one random remaining vertex ``s`` with its normal: the plane through ``p_s`` with
 normal ``n_s`` (``d_s = -n_s . p_s``). :func:`group_planes` runs, in the paper's order:
-sequential RANSAC -> merge -> connected components over mesh edges -> label propagation (embedding
-method) -> planes under ``min_plane_vertices`` dropped -> ids compacted (0 = largest plane).
+sequential RANSAC -> merge -> connected components over mesh edges -> [occlusion join, global refit:
+not in the paper] -> label propagation (embedding method) -> planes under ``min_plane_vertices``
+dropped -> ids compacted (0 = largest plane).
 
 Implementation notes
 --------------------
@@ -85,6 +86,11 @@ class GroupingParams:
     propagation_rounds: int = 10
     propagate_geometry: bool = False  # geometry method: propagate by nearest normal if True
     min_plane_vertices: int = 100     # planes with fewer vertices become unlabelled
+    # Global refit after the components split and the occlusion join (core/planes/refit.py; not
+    # in the paper): ICM rounds over all vertices (0 = off) and the cost per mesh edge whose
+    # ends get different planes.
+    refit_rounds: int = 0
+    refit_smoothness: float = 2.0
     seed: int = 0
     # Speed / memory (not in the paper).
     # successive scoring stages (vertices sampled, hypotheses kept); () = exact, as in the paper
@@ -565,7 +571,9 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     ``progress(fraction, message)`` is told how far it is; ``device`` runs RANSAC (default CPU).
     With keyframe ``views`` (depths, Ks, poses) and ``join`` (a
     :class:`~core.planes.occlusion.JoinParams`), coplanar parts whose gap no keyframe saw empty
-    are joined right after the components split (core/planes/occlusion.py).
+    are joined right after the components split (core/planes/occlusion.py). With
+    ``params.refit_rounds`` > 0 all vertices are then relabelled together, by ICM on a data cost
+    plus a smoothness term over mesh edges (core/planes/refit.py).
     """
     params = params or GroupingParams()
     if method not in METHODS:
@@ -596,6 +604,12 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
 
         report(0.92, "joining parts an occluder separates")
         labels = join_occluded_parts(labels, pts, nrm, views, emb, join, params.seed)
+    if params.refit_rounds > 0:
+        from .refit import RefitParams, refit_labels
+
+        report(0.93, "refitting all planes together")
+        labels = refit_labels(labels, pts, nrm, edges, emb, RefitParams(
+            rounds=params.refit_rounds, smoothness=params.refit_smoothness))
     if method == "embedding":
         report(0.94, "propagating labels")
         labels = propagate_labels(labels, edges, emb, params.propagation_rounds)

@@ -1,5 +1,6 @@
 """``python -m lab.benchmark.regroup RESULTS CACHE [--scenes 1000,1001] [--points N]``: regroup
-saved AirPlanes results with the occlusion join off and on, both methods, and score each.
+saved AirPlanes results with the occlusion join off, on, and on with the global refit (the
+default), both methods, and score each.
 
 ``RESULTS`` holds AirPlanes result folders named like the scenes in ``CACHE`` (the benchmark's
 ``--results DIR/<split>/airplanes``); their ``mesh.ply`` keeps the TSDF mesh with normals and
@@ -29,7 +30,10 @@ from core.results.ply import read_ply, write_ply
 from lab.evaluate.scene import evaluate_scene
 from lab.evaluate.segmentation import transfer_labels
 
-VARIANTS = (("geometry", False), ("geometry", True), ("embedding", False), ("embedding", True))
+# (method, name, config overrides): the join off, the join alone, the defaults (join + refit)
+STEPS = (("join off", {"join_max_gap": 0.0, "refit_rounds": 0}), ("join", {"refit_rounds": 0}),
+         ("join + refit", {}))
+VARIANTS = tuple((m, name, over) for m in ("geometry", "embedding") for name, over in STEPS)
 
 
 def keyframe_views(scene: Path, config: ReconstructionConfig):
@@ -53,15 +57,15 @@ def floor_share(scene: Path, planar) -> float:
     return float(np.bincount(lab).max() / sel.sum()) if len(lab) else 0.0
 
 
-def score(result: Path, scene: Path, method: str, join: bool, views, points: int) -> dict:
+def score(result: Path, scene: Path, method: str, overrides: dict, views, points: int) -> dict:
     v, f, a = read_ply(result / "mesh.ply")
     normals = np.stack([a["nx"], a["ny"], a["nz"]], 1)
     emb = None
     if method == "embedding":
         emb = np.stack([a[k] for k in sorted(k for k in a if k.startswith("emb_"))], 1)
-    config = ReconstructionConfig()
+    config = ReconstructionConfig(**overrides)
     labels = group_planes(v, normals, mesh_edges(f), method, emb, config.grouping_params(),
-                          views=views if join else None, join=config.join_params())
+                          views=views, join=config.join_params())
     planar = planarize(v, f, normals, labels)
     with tempfile.TemporaryDirectory() as tmp:
         write_ply(Path(tmp) / "planar_mesh.ply", planar.vertices, planar.faces,
@@ -86,9 +90,9 @@ def main(argv: list[str] | None = None) -> int:
         if (seeds and scene.name.split("-")[0] not in seeds) or not (result / "mesh.ply").is_file():
             continue
         views = keyframe_views(scene, ReconstructionConfig())
-        for method, join in VARIANTS:
-            name = f"{method} join {'on' if join else 'off'}"
-            m = score(result, scene, method, join, views, args.points)
+        for method, step, overrides in VARIANTS:
+            name = f"{method} {step}"
+            m = score(result, scene, method, overrides, views, args.points)
             rows.setdefault(name, []).append(m)
             print(scene.name, name, " ".join(f"{k}={x:.3f}" for k, x in m.items()), flush=True)
     for name, rr in rows.items():
