@@ -193,7 +193,8 @@ class OnlineReconstructor:
             done: Future = Future()
             done.set_result(self._planes(self.volume, model, t, t0, then, inline=True))
             return done
-        self._updates = [f for f in self._updates if not f.done()]
+        # Finished updates leave the queue; a failed one stays, to raise here or in close().
+        self._updates = [f for f in self._updates if not f.done() or f.exception() is not None]
         while len(self._updates) >= max(1, self.max_queued_updates):
             self._updates.pop(0).result()
         t1 = time.perf_counter()

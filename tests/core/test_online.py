@@ -314,3 +314,29 @@ def test_background_planes_updates_equal_the_in_line_ones_whenever_they_run():
             planes = t["mesh"] + t["embed"] + t["clustering"]
             own = t["wall"] - t["fusion"] - t["cues"] - t["wait"]
             assert (own >= planes) if not bg else (own < planes and t["latency"] >= planes)
+
+
+def test_a_failed_background_update_is_raised_by_the_next_request_or_close():
+    from core.cues import make_provider
+    from core.embeddings.mlp import MLPParams
+    from core.online.reconstructor import OnlineReconstructor
+
+    def fail(update):
+        raise RuntimeError("disk full while writing the partial")
+
+    for then_close in (False, True):
+        rec = OnlineReconstructor(TSDFParams(voxel_size=0.08), MLPParams(iterations_per_keyframe=1),
+                                  provider=make_provider("default"), max_queued_updates=1)
+        pose = camera_path(8)[0]
+        depth = render_depth(pose)
+        color = np.dstack([(np.clip(depth / 5, 0, 1) * 255).astype(np.uint8)] * 3)
+        rec.add_keyframe(color, depth, K, pose)
+        failed = rec.request_update(fail)
+        with pytest.raises(RuntimeError, match="disk full"):
+            failed.result(timeout=120)
+        with pytest.raises(RuntimeError, match="disk full"):
+            if then_close:
+                rec.close()
+            else:
+                rec.request_update()
+        rec.close()  # the error was raised once; closing again is clean
