@@ -81,6 +81,7 @@ def bake_result(folder: str | Path, texel: float | None = None, progress=None) -
     from ..config import ReconstructionConfig, config_fields
     from ..depth.keyframes import load_keyframe_depth
     from ..readers import read_capture
+    from ..readers.color_intrinsics import with_color_intrinsics
     from ..results.writer import ResultWriter
 
     start = time.perf_counter()
@@ -94,7 +95,8 @@ def bake_result(folder: str | Path, texel: float | None = None, progress=None) -
         raise CaptureError(f"{folder / 'report.json'}: the capture {capture_path} is not there "
                            "(moved or deleted?); textures are baked from the capture's images")
     shift = _origin_offset(report, folder)  # a result far from the origin: bake near it
-    capture = read_capture(capture_path).scaled(config.scale).recentred(shift)
+    capture = with_color_intrinsics(read_capture(capture_path), config.color_intrinsics)
+    capture = capture.scaled(config.scale).recentred(shift)
     keep = _keyframe_indices(capture, report, folder)
     records, _, (vertices, faces, plane_id) = read_result(folder)
     vertices = np.asarray(vertices, np.float64) - shift

@@ -210,6 +210,26 @@ def test_texture_command_rebakes_and_keeps_the_result(repo_root, painted_result,
     assert doc["planes"][0]["size"][0] < old[0]  # half the texels a side
 
 
+def test_texture_command_uses_the_results_colour_intrinsics(repo_root, painted_result, tmp_path):
+    """A result made with --color-intrinsics is rebaked with them: here a focal length 10% off
+    the capture's true 120 px puts colour on the wrong texels, which the paint shows."""
+    result = tmp_path / "result"
+    shutil.copytree(painted_result, result)
+    report = json.loads((result / "report.json").read_text())
+    report["config"]["color_intrinsics"] = "108,108,79.5,59.5"
+    (result / "report.json").write_text(json.dumps(report))
+    proc, _ = worker(repo_root, "texture", result)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+    def error(folder):
+        _, per_plane = texel_errors(folder)
+        return float(np.mean(np.concatenate([np.abs(t - b).ravel()
+                                             for t, b in per_plane.values()])))
+
+    right, wrong = error(painted_result), error(result)
+    assert right < 0.03 and wrong > 2 * right
+
+
 def _listing(folder):
     return sorted((p.name, p.stat().st_size) for p in folder.iterdir())
 
