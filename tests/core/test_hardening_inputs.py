@@ -244,3 +244,13 @@ def test_an_unwritable_parent_is_an_error(repo_root, box_room_capture):
     message = _error(*run(repo_root, "reconstruct", box_room_capture, "--out",
                           f"/proc/airplanes-{time.time_ns()}/out"))
     assert "/proc/airplanes-" in message
+
+
+def test_volume_memory_estimate_does_not_wrap():
+    """A capture spanning thousands of kilometres: the TSDF estimate is a Python int (int64's
+    np.prod wrapped to a small or negative number and passed the budget check)."""
+    from core.fusion.tsdf import estimate_volume_bytes
+
+    dims = np.array([10**7, 10**7, 10**7], np.int64)
+    assert int(np.prod(dims)) != 10**21  # what numpy alone gives: wrapped
+    assert estimate_volume_bytes(dims) >= 28 * 10**21
