@@ -242,8 +242,8 @@ def texture_planes(objects: list[bpy.types.Object], planes: list, charts: dict[i
     try:
         if one_mesh:
             mesh = objects[0].data
-            points = np.concatenate([p.vertices + np.asarray(p.centroid, np.float32)
-                                     for p in planes]).astype(np.float64)
+            points = np.concatenate([p.vertices + np.asarray(p.centroid, np.float64)
+                                     for p in planes])  # float64: a far result's charts
             slot = np.empty(len(mesh.polygons), np.int32)
             mesh.polygons.foreach_get("material_index", slot)
             for i, plane in enumerate(planes):
@@ -253,8 +253,7 @@ def texture_planes(objects: list[bpy.types.Object], planes: list, charts: dict[i
             return
         for obj, plane in zip(objects, planes):
             if plane.id in charts:
-                points = (plane.vertices + np.asarray(plane.centroid, np.float32)).astype(
-                    np.float64)
+                points = plane.vertices + np.asarray(plane.centroid, np.float64)
                 texture_object(obj, points, charts[plane.id], pack)
     finally:
         created.extend((bpy.data.images, im) for im in set(bpy.data.images) - before)
