@@ -82,8 +82,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("cache", type=Path, help="the split's scene folder (CACHE/<split>)")
     p.add_argument("--scenes", default="", help="comma-separated seeds (default: all found)")
     p.add_argument("--points", type=int, default=50_000, help="points sampled per mesh")
+    p.add_argument("--steps", default=",".join(name for name, _ in STEPS),
+                   help="comma-separated, from: " + ", ".join(name for name, _ in STEPS))
     args = p.parse_args(argv)
     seeds = set(filter(None, args.scenes.split(",")))
+    steps = [s.strip() for s in args.steps.split(",")]
+    unknown = sorted(set(steps) - {name for name, _ in STEPS})
+    if unknown:
+        p.error(f"--steps: unknown {', '.join(unknown)}")
     rows: dict[str, list[dict]] = {}
     for scene in sorted(d for d in args.cache.iterdir() if d.is_dir()):
         result = args.results / scene.name
@@ -91,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         views = keyframe_views(scene, ReconstructionConfig())
         for method, step, overrides in VARIANTS:
+            if step not in steps:
+                continue
             name = f"{method} {step}"
             m = score(result, scene, method, overrides, views, args.points)
             rows.setdefault(name, []).append(m)
