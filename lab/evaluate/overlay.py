@@ -7,7 +7,9 @@ perspective-correct depth), and each covered pixel is blended with its plane's c
 ``planes.json`` (the colour Blender shows), plane borders drawn dark. The planar mesh holds no
 non-planar surface, so where the frame's own depth image sees something nearer than the plane
 (a kettle in front of the wall) the photograph is left as it is. The frames (default: ``--count``
-evenly spaced keyframes of the result) are written side by side as one JPEG strip.
+evenly spaced keyframes of the result) are written side by side as one JPEG strip. ``--match
+BEFORE`` colours each plane as the plane of another result it overlaps most, so that before and
+after pictures of one capture can be compared plane by plane.
 """
 
 from __future__ import annotations
@@ -119,6 +121,36 @@ def plane_colors(result: Path) -> dict[int, np.ndarray]:
             for p in doc["planes"]}
 
 
+def matched_colors(result: Path, reference: Path) -> dict[int, np.ndarray]:
+    """Colours of ``result``'s planes taken from ``reference``'s: each plane gets the colour of
+    the reference plane it shares most planar-mesh vertices with (nearest vertex, one-to-one,
+    largest overlaps first), so a before / after pair shows a kept plane in one colour. Planes
+    left without a partner get palette colours the reference does not use."""
+    from scipy.spatial import cKDTree
+
+    from core.planes.colors import plane_colors as palette
+    from core.results.ply import read_ply
+
+    v, _, a = read_ply(result / "planar_mesh.ply")
+    rv, _, ra = read_ply(reference / "planar_mesh.ply")
+    ids, ref_ids = a["plane_id"].astype(np.int64), ra["plane_id"].astype(np.int64)
+    ok = ids >= 0
+    near = ref_ids[cKDTree(rv).query(v[ok], k=1)[1]]
+    pairs, counts = np.unique(np.stack([ids[ok], near], 1)[near >= 0], axis=0,
+                              return_counts=True)
+    ref_colors, own = plane_colors(reference), plane_colors(result)
+    out, used = {}, set()
+    for i in np.argsort(-counts, kind="stable"):
+        mine, theirs = (int(x) for x in pairs[i])
+        if mine not in out and theirs not in used and theirs in ref_colors:
+            out[mine], used = ref_colors[theirs], used | {theirs}
+    spare = iter(palette(len(ref_colors) + len(own))[len(ref_colors):])
+    for pid in sorted(own):
+        if pid not in out:
+            out[pid] = next(spare)
+    return out
+
+
 def choose_frames(capture, report: dict, names: list[str], count: int) -> list:
     """The named frames, else ``count`` evenly spaced keyframes of the result (else frames)."""
     by_name = {f.name: f for f in capture.frames}
@@ -133,7 +165,7 @@ def choose_frames(capture, report: dict, names: list[str], count: int) -> list:
 
 
 def render_strip(result: Path, capture_path: Path | None, names: list[str], count: int,
-                 width: int) -> tuple[np.ndarray, dict]:
+                 width: int, reference: Path | None = None) -> tuple[np.ndarray, dict]:
     """(H, N*W, 3) uint8 RGB strip and a summary {frame: share of pixels on a plane}."""
     from core.capture import scale_intrinsics
     from core.depth.sensor import load_depth
@@ -147,7 +179,7 @@ def render_strip(result: Path, capture_path: Path | None, names: list[str], coun
     v, f, a = read_ply(result / "planar_mesh.ply")
     pid = a["plane_id"].astype(np.int64)
     face_label = np.where((pid[f] == pid[f][:, :1]).all(1), pid[f][:, 0], -1)
-    colors = plane_colors(result)
+    colors = plane_colors(result) if reference is None else matched_colors(result, reference)
     panels, summary = [], {}
     for frame in choose_frames(capture, report, names, count):
         w0, h0 = frame.color_size
@@ -185,6 +217,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", default="", help="comma-separated frame names")
     p.add_argument("--count", type=int, default=4, help="frames when --frames is not given")
     p.add_argument("--width", type=int, default=320, help="width of each panel in pixels")
+    p.add_argument("--match", type=Path, default=None, metavar="RESULT",
+                   help="colour each plane as the plane of this other result of the same capture "
+                        "it overlaps most (for before / after pictures)")
     args = p.parse_args(argv)
     if args.count < 1 or args.width < 16:
         p.error("--count must be at least 1 and --width at least 16")
@@ -196,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         strip, summary = render_strip(args.result, args.capture,
                                       [n for n in args.frames.split(",") if n], args.count,
-                                      args.width)
+                                      args.width, args.match)
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

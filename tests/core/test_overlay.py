@@ -96,3 +96,21 @@ def test_cli_writes_a_strip_of_the_chosen_frames(tmp_path, box_room_capture):
                         "--frames", "frame-999999"], capture_output=True, text=True,
                        timeout=120, check=False)
     assert r.returncode == 1 and "frame-999999" in r.stderr and not bad.exists()
+
+
+def test_matched_colours_follow_the_reference_plane_each_plane_overlaps(tmp_path):
+    from lab.evaluate.overlay import matched_colors
+
+    pts = np.array([[0, 0, 0], [0.1, 0, 0], [5, 0, 0], [5.1, 0, 0], [9, 9, 9], [9.1, 9, 9]], float)
+    faces = np.array([[0, 1, 0], [2, 3, 2], [4, 5, 4]])
+    for name, ids, colors in [("ref", [0, 0, 1, 1, -1, -1], [[1, 0, 0], [0, 1, 0]]),
+                              ("res", [1, 1, 0, 0, 2, 2], [[0, 0, 1]] * 3)]:
+        folder = tmp_path / name
+        folder.mkdir()
+        write_ply(folder / "planar_mesh.ply", pts, faces, {"plane_id": np.array(ids, np.int32)})
+        (folder / "planes.json").write_text(json.dumps({"planes": [
+            {"id": i, "color": c} for i, c in enumerate(colors)]}))
+    got = matched_colors(tmp_path / "res", tmp_path / "ref")
+    assert np.allclose(got[1], [1, 0, 0]) and np.allclose(got[0], [0, 1, 0])
+    # plane 2 overlaps no reference plane: a colour of its own, neither of the reference's
+    assert not np.allclose(got[2], [1, 0, 0]) and not np.allclose(got[2], [0, 1, 0])
