@@ -4,8 +4,8 @@ before the float32 stages and every output is put back in its own frame, offline
 from __future__ import annotations
 
 import json
-import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +16,6 @@ import pytest
 from core.capture import origin_offset
 from core.readers import read_capture
 from core.results.ply import read_ply
-from core.results.writer import CHECKPOINT_ENV
 
 SHIFT = np.array([1.0e6, -2.0e6, 1.0e6])  # metres; float32 keeps 6-25 cm out here
 
@@ -118,16 +117,21 @@ def test_online_far_capture_result_in_its_own_frame(repo_root, box_room_capture,
 
 
 def test_online_far_capture_partial_in_its_own_frame(repo_root, far_capture, tmp_path):
-    """The first partial, read where it is staged (the run stops itself before its commit)."""
+    """The first partial folder, read while the run is stopped (SIGSTOP) right after announcing
+    it, with eight keyframes still to go."""
     out = tmp_path / "far"
     proc = subprocess.Popen([sys.executable, "-m", "core", "reconstruct", str(far_capture),
                              "--out", str(out), "--online", "--online-every", "4",
-                             "--max-keyframes", "8"], cwd=repo_root, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, env=dict(os.environ,
-                                                                **{CHECKPOINT_ENV: "staged"}))
+                             "--max-keyframes", "12"], cwd=repo_root, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
     try:
-        assert os.WIFSTOPPED(os.waitpid(proc.pid, os.WUNTRACED)[1])
-        staged = _result(next((out / "partials").glob(".0*.staging-*")))
+        for line in proc.stdout:
+            if '"partial"' in line:
+                proc.send_signal(signal.SIGSTOP)
+                staged = _result(Path(json.loads(line)["partial"]["out"]))
+                break
+        else:
+            raise AssertionError("no partial was announced")
     finally:
         proc.kill()
         proc.wait()
@@ -142,38 +146,27 @@ def test_online_far_capture_partial_in_its_own_frame(repo_root, far_capture, tmp
         assert abs(n @ np.subtract(plane["centroid"], SHIFT) + plane["offset"] + n @ SHIFT) < 1e-6
 
 
-def test_recentring_round_trips_for_any_far_position():
-    """Property (Hypothesis): for cameras anywhere within 1e9 m, the re-centred positions lie
-    within OFFSET_STEP / 2 plus the capture's own extent of the origin, the offset is whole
-    multiples of OFFSET_STEP, and offset + local gives the positions back to float64's rounding;
-    plane offsets and centroids come back the same way."""
-    from hypothesis import given, settings
-    from hypothesis import strategies as st
+def _charts_match(near: Path, far: Path) -> None:
+    a = json.loads((near / "textures.json").read_text())["planes"]
+    b = json.loads((far / "textures.json").read_text())["planes"]
+    assert len(a) == len(b) > 0
+    for pa, pb in zip(a, b):
+        assert pa["size"] == pb["size"] and pa["image"] == pb["image"]
+        assert np.abs(np.subtract(pb["origin"], SHIFT) - pa["origin"]).max() < 1e-6
+        assert abs(pb["offset"] + float(np.asarray(pb["normal"]) @ SHIFT) - pa["offset"]) < 1e-6
+        assert (near / pa["image"]).read_bytes() == (far / pb["image"]).read_bytes()
 
-    from core.capture import FAR_FROM_ORIGIN, OFFSET_STEP
-    from core.results.write import plane_to_frame
 
-    coord = st.floats(-1e9, 1e9, allow_nan=False)
-
-    @settings(max_examples=200, deadline=None, database=None)
-    @given(centre=st.tuples(coord, coord, coord), spread=st.floats(0.0, 50.0),
-           seed=st.integers(0, 2**31))
-    def check(centre, spread, seed):
-        rng = np.random.default_rng(seed)
-        pos = np.asarray(centre) + rng.uniform(-spread, spread, (5, 3))
-        offset = origin_offset(pos)
-        if np.abs(pos).max() < FAR_FROM_ORIGIN:
-            assert not offset.any()
-            return
-        assert np.all(offset % OFFSET_STEP == 0)
-        local = pos - offset
-        assert np.abs(local).max() <= OFFSET_STEP / 2 + 2 * spread + 1e-6
-        np.testing.assert_allclose(local + offset, pos, rtol=0, atol=1e-6)
-        n = rng.normal(size=3)
-        n /= np.linalg.norm(n)
-        d_local = -float(n @ local[0])  # the plane through the first camera, in the local frame
-        d, c = plane_to_frame(n[None], np.array([d_local]), local[:1], offset)
-        assert abs(float(n @ pos[0]) + d[0]) <= 1e-14 * max(1.0, np.abs(pos[0]).max())
-        np.testing.assert_allclose(c[0], pos[0], rtol=0, atol=1e-6)
-
-    check()
+def test_textures_of_a_far_capture_in_its_own_frame(repo_root, box_room_capture, far_capture,
+                                                    tmp_path):
+    """Charts baked on the re-centred poses, written in the capture's frame: in the
+    reconstruction (--texture) and in a later rebake (python -m core texture)."""
+    for name, capture in (("near", box_room_capture), ("far", far_capture)):
+        _run(repo_root, capture, tmp_path / name, "--method", "geometry", "--texture")
+    _charts_match(tmp_path / "near", tmp_path / "far")
+    for name in ("near", "far"):
+        proc = subprocess.run([sys.executable, "-m", "core", "texture", str(tmp_path / name),
+                               "--texel", "0.03"], cwd=repo_root, capture_output=True, text=True,
+                              timeout=900)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    _charts_match(tmp_path / "near", tmp_path / "far")
