@@ -108,12 +108,21 @@ def test_sources_mark_every_pixel(scene, completed):
     assert set(np.unique(s)) <= {NONE, STEREO, COMPLETED}
     assert np.array_equal(s == STEREO, stereo.depths > 0)
     assert np.array_equal(s != NONE, completed.depths > 0)
-    assert np.array_equal(completed.depths[s == STEREO], stereo.depths[s == STEREO])
+    # stereo pixels that are plane inliers move onto the plane (snap_stereo), within the inlier
+    # tolerance; without snapping they keep their stereo depth
+    st = s == STEREO
+    moved = np.abs(completed.depths[st] - stereo.depths[st]) / stereo.depths[st]
+    tol = CompletionParams().inlier_rel_depth
+    assert moved.max() < tol * 1.01 and (moved > 0).mean() > 0.3
+    plain = complete(scene, snap_stereo=False)
+    assert np.array_equal(plain.depths[plain.source == STEREO], stereo.depths[st])
 
 
 def test_off_by_spread_or_support_means_no_fill(scene):
     # a spread over 100% of the region or a support of more pixels than an image has: no fill
-    for kw in ({"min_spread": 1.01}, {"min_inliers": SIZE[0] * SIZE[1]}):
+    # (the propagation round also puts the neighbours' depth on this view's planes, whatever
+    # the spread: without planes at all it has nothing to keep)
+    for kw in ({"min_spread": 1.01, "propagate_rounds": 0}, {"min_inliers": SIZE[0] * SIZE[1]}):
         out = complete(scene, **kw)
         assert (out.source == COMPLETED).sum() == 0
 
@@ -121,6 +130,37 @@ def test_off_by_spread_or_support_means_no_fill(scene):
 def test_fills_no_other_keyframe_confirms_are_dropped(scene, completed):
     strict = complete(scene, agree_rel_depth=1e-7)
     assert (strict.source == COMPLETED).sum() < 0.2 * (completed.source == COMPLETED).sum()
+
+
+def _complete_depths(scene, depths, **kw):
+    colors, _, P, Ks, _ = scene
+    return complete_depths(depths, lambda i: colors[i], Ks, P, neighbours(P, Ks), (0.25, 5.0),
+                           CompletionParams(**kw))
+
+
+def test_propagation_fills_a_keyframe_from_its_neighbours_depth(scene):
+    _, gt, _, _, stereo = scene
+    depths = stereo.depths.copy()
+    depths[3] = 0  # keyframe 3 has no confident pixel of its own
+    alone = _complete_depths(scene, depths, propagate_rounds=0)
+    assert (alone.depths[3] > 0).sum() == 0
+    fused = _complete_depths(scene, depths, propagate_rounds=1)
+    got = fused.depths[3] > 0
+    assert got.mean() > 0.5 and np.array_equal(fused.source[3] == COMPLETED, got)
+    err = np.abs(fused.depths[3][got] - gt[3][got]) / gt[3][got]
+    ok = stereo.depths > 0
+    stereo_err = np.abs(stereo.depths[ok] - gt[ok]) / gt[ok]
+    # second-hand depth (the neighbours' stereo and fills): within 1.5x the stereo's error
+    assert np.median(err) < 1.5 * np.median(stereo_err) and (err < 0.05).mean() > 0.9
+
+
+def test_a_surface_no_keyframe_has_depth_on_stays_empty(scene):
+    _, gt, _, _, stereo = scene
+    wall = np.abs(gt - WALL_Z) < 1e-3
+    depths = np.where(wall, 0, stereo.depths)
+    out = _complete_depths(scene, depths, propagate_rounds=2)
+    assert (out.depths[wall] > 0).mean() < 0.01
+    assert (out.depths[~wall] > 0).mean() > 0.5
 
 
 def test_plane_fit_in_inverse_depth_recovers_planes_among_outliers():

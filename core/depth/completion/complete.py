@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 import torch
 
@@ -20,9 +21,9 @@ from ...errors import MemoryBudgetError
 from ...runtime import torch_threads
 from .fill import fill_keyframe
 from .params import COMPLETED, NONE, SOURCE_NAMES, STEREO, CompletionParams
-from .planes import fit_segment_planes
+from .planes import SegmentPlanes, fit_segment_planes
 from .segments import colour_segments
-from .views import check_fills
+from .views import check_fills, splat_depth
 
 
 @dataclass
@@ -37,11 +38,12 @@ def source_counts(source: np.ndarray) -> dict:
     return {name: int((source == code).sum()) for code, name in SOURCE_NAMES.items()}
 
 
-def plane_fills(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
+def plane_fills(seg: np.ndarray, depth: np.ndarray, K: np.ndarray,
                 depth_range: tuple[float, float], params: CompletionParams,
-                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One keyframe's (fill depth, fill plane id) before the multi-view checks."""
-    seg = colour_segments(color, K, params)
+                rng: np.random.Generator, snap: bool = False) -> tuple:
+    """One keyframe's (fill depth, fill plane id) before the multi-view checks, from its colour
+    segments ``seg`` and the depth ``depth`` supporting the planes (0 where none); with
+    ``snap`` also the supporting depth moved onto its planes (:func:`snapped`)."""
     n_seg = int(seg.max()) + 1
     todo = np.bincount(seg[depth <= 0], minlength=n_seg) >= params.min_unconfident
     conf = np.flatnonzero((depth > 0) & todo[seg])
@@ -49,10 +51,42 @@ def plane_fills(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     planes = fit_segment_planes(seg.ravel()[conf], (conf % w).astype(float),
                                 (conf // w).astype(float), depth.ravel()[conf].astype(float),
                                 n_seg, params, rng)
-    return fill_keyframe(depth, seg, planes, conf, K, depth_range, params)
+    fill, owner = fill_keyframe(depth, seg, planes, conf, K, depth_range, params)
+    if not snap:
+        return fill, owner
+    return fill, owner, snapped(planes, conf, depth.shape)
 
 
-BYTES_PER_PIXEL = 18  # fills, plane ids, completed and output depth, source
+def snapped(planes: SegmentPlanes, conf: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) each supporting pixel's depth on the plane it is an inlier of (0 elsewhere)."""
+    out = np.zeros(shape[0] * shape[1], np.float32)
+    on = planes.point_plane >= 0
+    pix, q = conf[on], planes.coeffs[planes.point_plane[on]]
+    inv = q[:, 0] * (pix % shape[1]) + q[:, 1] * (pix // shape[1]) + q[:, 2]
+    out[pix] = np.where(inv > 0, 1.0 / np.maximum(inv, 1e-9), 0)
+    return out.reshape(shape)
+
+
+def checked(fills: np.ndarray, owner: np.ndarray, completed: np.ndarray, stereo: np.ndarray,
+            Ks: np.ndarray, poses: np.ndarray, neighbours: list[np.ndarray],
+            p: CompletionParams, dev: torch.device) -> np.ndarray:
+    """``fills`` (R, H, W) with every pixel that fails the multi-view checks against the
+    neighbours' ``completed`` depth (and their ``stereo``, for free space) set to 0, and the
+    planes that keep under ``min_kept_share`` of their fill dropped."""
+    out = fills.copy()
+    for i, nb in enumerate(neighbours):
+        has = fills[i] > 0
+        if not has.any():
+            continue
+        depth = np.where(completed[i] > 0, completed[i], fills[i])
+        ok = check_fills(i, nb, depth, completed, stereo, Ks, poses, p, dev) if len(nb) else \
+            np.zeros(has.shape, bool)
+        out[i] = np.where(ok & has, fills[i], 0)
+        out[i] = drop_weak_planes(out[i], owner[i], has, p.min_kept_share)
+    return out
+
+
+BYTES_PER_PIXEL = 30  # segments, fills, plane ids, completed, splat and output depth, source
 
 
 def complete_depths(depths: np.ndarray, color: Callable[[int], np.ndarray], Ks: np.ndarray,
@@ -72,24 +106,26 @@ def complete_depths(depths: np.ndarray, color: Callable[[int], np.ndarray], Ks: 
             f"{need / 2**30:.2f} GiB, over the {memory_budget_bytes / 2**30:.2f} GiB budget; "
             "lower --max-keyframes or --mvs-width, or use --depth-completion off")
     t0, c0 = time.perf_counter(), time.process_time()
+    depths = depths.copy() if p.snap_stereo else depths
+    segs = np.zeros(depths.shape, np.int32)
     fills = np.zeros_like(depths, dtype=np.float32)
     owner = np.full(depths.shape, -1, np.int32)
     for i in range(R):  # one keyframe per step
-        fills[i], owner[i] = plane_fills(color(i), depths[i], Ks[i], depth_range, p, rng)
+        segs[i] = colour_segments(color(i), Ks[i], p)
+        fills[i], owner[i], on_plane = plane_fills(segs[i], depths[i], Ks[i], depth_range, p,
+                                                   rng, True)
+        if p.snap_stereo:  # stereo pixels that are plane inliers take the plane's depth
+            depths[i] = np.where(on_plane > 0, on_plane, depths[i])
         if progress is not None:
             progress((i + 1) / (2 * R), f"planar completion {i + 1}/{R}")
     t1 = time.perf_counter()
-    completed = np.where(depths > 0, depths, fills).astype(np.float32)
     dev = torch.device(device)
     with torch_threads(1, dev):  # small ops: one thread is faster on a shared machine
-        for i, nb in enumerate(neighbours):
-            has = fills[i] > 0
-            if not has.any():
-                continue
-            ok = check_fills(i, nb, completed, depths, Ks, poses, p, dev) if len(nb) else \
-                np.zeros(has.shape, bool)
-            fills[i] = np.where(ok & has, fills[i], 0)
-            fills[i] = drop_weak_planes(fills[i], owner[i], has, p.min_kept_share)
+        completed = np.where(depths > 0, depths, fills).astype(np.float32)
+        fills = checked(fills, owner, completed, depths, Ks, poses, neighbours, p, dev)
+        for _ in range(p.propagate_rounds):
+            fills = propagate(segs, depths, fills, Ks, poses, neighbours, depth_range, p, dev,
+                              rng)
     t2, c2 = time.perf_counter(), time.process_time()
     out = np.where(depths > 0, depths, fills).astype(np.float32)
     source = np.full(depths.shape, NONE, np.uint8)
@@ -101,6 +137,43 @@ def complete_depths(depths: np.ndarray, color: Callable[[int], np.ndarray], Ks: 
                                           "cpu_per_keyframe": (c2 - c0) / max(R, 1)})
 
 
+def propagate(segs, stereo, fills, Ks, poses, neighbours, depth_range, p: CompletionParams,
+              dev, rng) -> np.ndarray:
+    """One fuse -> fill round: each keyframe's still-empty pixels get, as plane support, the
+    checked depth (stereo and fills) of its neighbouring keyframes seen from it; its segments'
+    planes are fitted again on that and its own stereo, and the new fills (and the neighbours'
+    depth itself) pass the same checks. A surface no keyframe has depth on stays empty."""
+    completed = np.where(stereo > 0, stereo, fills).astype(np.float32)
+    new = np.zeros_like(fills)
+    owner = np.full(fills.shape, -1, np.int32)
+    for i, nb in enumerate(neighbours):  # one keyframe per step
+        if not len(nb):
+            continue
+        empty = completed[i] <= 0
+        seen = np.where(empty, splat_depth(completed[nb], Ks[nb], poses[nb], Ks[i], poses[i],
+                                           empty.shape), 0)
+        seen = behind_removed(seen, completed[i], p.free_space_rel)
+        support = np.where(stereo[i] > 0, stereo[i], seen)
+        fill, own, on_plane = plane_fills(segs[i], support, Ks[i], depth_range, p, rng, True)
+        # The neighbours' depth lands on rounded pixels: on a plane, the plane's depth there;
+        # off every plane it is kept only with propagate_keep_seen.
+        seen = np.where(on_plane > 0, on_plane, seen if p.propagate_keep_seen else 0)
+        new[i] = np.where(empty, np.where(seen > 0, seen, fill), 0)
+        owner[i] = np.where(new[i] > 0, own, -1)
+    new = checked(new, owner, completed, stereo, Ks, poses, neighbours, p, dev)
+    return np.where(fills > 0, fills, new).astype(np.float32)
+
+
+def behind_removed(seen: np.ndarray, own: np.ndarray, rel: float, radius: int = 2) -> np.ndarray:
+    """``seen`` (depth forward-projected from other views) without the pixels that lie more than
+    ``rel`` behind the nearest depth (``seen`` or ``own``) within ``radius`` pixels: a forward
+    projection leaves gaps in a near surface through which the surface behind it shows."""
+    both = np.where(own > 0, own, seen)
+    near = cv2.erode(np.where(both > 0, both, 1e30).astype(np.float32),
+                     np.ones((2 * radius + 1, 2 * radius + 1), np.uint8))
+    return np.where(seen <= near * (1.0 + rel), seen, 0).astype(np.float32)
+
+
 def drop_weak_planes(fill: np.ndarray, owner: np.ndarray, filled: np.ndarray,
                      min_share: float) -> np.ndarray:
     """``fill`` without the planes of which fewer than ``min_share`` of the ``filled`` pixels
@@ -108,7 +181,10 @@ def drop_weak_planes(fill: np.ndarray, owner: np.ndarray, filled: np.ndarray,
     if not filled.any():
         return fill
     n = int(owner.max()) + 1
-    before = np.bincount(owner[filled], minlength=n)
-    after = np.bincount(owner[filled & (fill > 0)], minlength=n)
+    if n <= 0:
+        return fill
+    owned = owner >= 0
+    before = np.bincount(owner[filled & owned], minlength=n)
+    after = np.bincount(owner[filled & owned & (fill > 0)], minlength=n)
     weak = after < min_share * np.maximum(before, 1)
     return np.where((owner >= 0) & weak[np.maximum(owner, 0)], 0, fill).astype(np.float32)

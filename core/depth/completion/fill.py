@@ -91,7 +91,8 @@ def fill_keyframe(depth: np.ndarray, segments: np.ndarray, planes: SegmentPlanes
         return out, owner
     plane_at = np.full(h * w, -1, np.int64)
     plane_at[conf_index] = planes.point_plane
-    near = nearest_confident_in_segment(confident, segments).ravel()
+    source = (plane_at >= 0).reshape(h, w) if params.fill_from_inliers else confident
+    near = nearest_confident_in_segment(source, segments).ravel()
     cand = np.where(near >= 0, plane_at[np.maximum(near, 0)], -1)
     flat_seg = segments.ravel()
     cand = np.where((~confident.ravel()) & (cand >= 0), cand, -1)

@@ -26,6 +26,9 @@ class CompletionParams:
     min_unconfident: int = 20  # segments with fewer pixels to fill get no plane
     inlier_rel_depth: float = 0.03  # |z_plane - z| / z of an inlier
     min_inliers: int = 40  # confident pixels a plane needs (at 256x192)
+    # An unconfident pixel takes the plane of its segment's nearest plane inlier (True) or of its
+    # nearest confident pixel, staying empty when that one is an outlier (False).
+    fill_from_inliers: bool = True
     min_spread: float = 0.3  # inlier std / filled region std along both principal image axes
     max_grazing_deg: float = 75.0  # no fill where the ray meets the plane flatter than this
     # Multi-view checks of the filled pixels (neighbouring keyframes as for the stereo's mask).
@@ -34,4 +37,9 @@ class CompletionParams:
     agree_pixels: float = 1.5
     free_space_rel: float = 0.05  # a fill this much in front of another view's stereo depth
     min_kept_share: float = 0.3  # a plane's fill is dropped when fewer of its pixels pass
+    # Fuse -> fill rounds: the neighbours' checked depth seen from a keyframe supports its planes.
+    propagate_rounds: int = 1
+    # Confident stereo pixels that are inliers of a plane of their segment take its depth.
+    snap_stereo: bool = True
+    propagate_keep_seen: bool = False  # keep the neighbours' depth off every plane too
     seed: int = 0

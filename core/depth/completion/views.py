@@ -34,14 +34,39 @@ def free_space_conflicts(depth: torch.Tensor, K: torch.Tensor, pose: torch.Tenso
     return bad.sum(0).reshape(h, w)
 
 
-def check_fills(i: int, nb: np.ndarray, completed: np.ndarray, stereo: np.ndarray,
-                Ks: np.ndarray, poses: np.ndarray, params, dev: torch.device) -> np.ndarray:
-    """(H, W) bool: the pixels of keyframe ``i``'s ``completed`` depth that pass both checks
-    against keyframes ``nb`` (``stereo`` is the confident stereo depth alone)."""
+def check_fills(i: int, nb: np.ndarray, depth: np.ndarray, completed: np.ndarray,
+                stereo: np.ndarray, Ks: np.ndarray, poses: np.ndarray, params,
+                dev: torch.device) -> np.ndarray:
+    """(H, W) bool: the pixels of keyframe ``i``'s ``depth`` (stereo and fills) that pass both
+    checks against keyframes ``nb``'s ``completed`` depth (``stereo``: their confident stereo
+    depth alone)."""
     t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64, device=dev)
-    d = t(completed[i])
+    d = t(depth)
     agree = consistent_views(d, t(Ks[i]), t(poses[i]), t(completed[nb]), t(Ks[nb]), t(poses[nb]),
                              params.agree_pixels, params.agree_rel_depth)
     conflict = free_space_conflicts(d, t(Ks[i]), t(poses[i]), t(stereo[nb]), t(Ks[nb]),
                                     t(poses[nb]), params.free_space_rel)
     return ((agree >= min(params.agree_views, len(nb))) & (conflict == 0)).cpu().numpy()
+
+
+def splat_depth(depths: np.ndarray, Ks: np.ndarray, poses: np.ndarray, K: np.ndarray,
+                pose: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) the nearest depth of the M depth maps ``depths`` (M, H', W'; 0 none) seen from the
+    camera ``K``, ``pose`` (forward-projected to the nearest pixel, 0 where none lands)."""
+    h, w = shape
+    out = np.full(h * w, np.inf)
+    w2c = np.linalg.inv(pose)
+    for d, Kj, Pj in zip(depths, Ks, poses):  # one neighbour per step
+        v, u = np.nonzero(d > 0)
+        if not len(u):
+            continue
+        z = d[v, u].astype(np.float64)
+        pts = (np.stack([u, v, np.ones_like(u)], 1) @ np.linalg.inv(Kj).T) * z[:, None]
+        cam = (pts @ Pj[:3, :3].T + Pj[:3, 3]) @ w2c[:3, :3].T + w2c[:3, 3]
+        zc = cam[:, 2]
+        front = zc > 1e-6
+        uv = (cam[front] @ K.T)[:, :2] / zc[front, None]
+        ui, vi = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+        inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+        np.minimum.at(out, vi[inside] * w + ui[inside], zc[front][inside])
+    return np.where(np.isfinite(out), out, 0).reshape(h, w).astype(np.float32)
