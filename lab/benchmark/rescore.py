@@ -1,5 +1,6 @@
 """``python -m lab.benchmark.rescore RUN.json OUT.json [--results DIR] [--scenes 4000,4001]``:
-regroup every scored row of a saved benchmark run with this checkout's grouping and score it again.
+regroup every scored row of a saved benchmark run with this checkout's grouping and score it again
+(``--folder RESULT CAPTURE OUT`` regroups one result folder of a capture without ground truth).
 
 A change to plane grouping (core/planes) needs no new TSDF or MLP to be measured: each result
 folder's ``mesh.ply`` keeps the fused mesh with normals (and, for AirPlanes, the MLP's
@@ -57,6 +58,23 @@ def regroup_result(result: Path, scene: Path, out: Path) -> float:
     return seconds
 
 
+def regroup_folder(result: Path, capture: Path, out: Path) -> int:
+    """A result folder ``out`` from ``result`` regrouped as :func:`regroup_result` does, for a
+    capture without ground truth (RedKitchen): planar_mesh.ply, planes.json with the worker's
+    colours by plane id, report.json copied. Returns the number of planes."""
+    from core.planes.colors import plane_colors
+    from core.results.ply import read_ply
+
+    regroup_result(result, capture, out)
+    _, _, a = read_ply(out / "planar_mesh.ply")
+    n = int(a["plane_id"].max()) + 1 if len(a["plane_id"]) else 0
+    colors = plane_colors(n)
+    (out / "planes.json").write_text(json.dumps({"planes": [
+        {"id": i, "color": [float(c) for c in colors[i]]} for i in range(n)]}), encoding="utf-8")
+    (out / "report.json").write_bytes((result / "report.json").read_bytes())
+    return n
+
+
 def rescore_row(row: dict, results: Path, points: int, seed: int) -> dict:
     from ..evaluate import evaluate_scene
 
@@ -79,12 +97,22 @@ def rescore_row(row: dict, results: Path, points: int, seed: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lab.benchmark.rescore", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", type=Path, help="a benchmark --json file")
-    p.add_argument("out", type=Path, help="JSON to write (the benchmark's layout)")
+    p.add_argument("run", type=Path, nargs="?", help="a benchmark --json file")
+    p.add_argument("out", type=Path, nargs="?", help="JSON to write (the benchmark's layout)")
     p.add_argument("--results", type=Path, default=None,
                    help="folder for the regrouped result folders (default: beside OUT)")
     p.add_argument("--scenes", default="", help="comma-separated seeds (default: all scored)")
+    p.add_argument("--folder", nargs=3, type=Path, metavar=("RESULT", "CAPTURE", "OUT"),
+                   default=None,
+                   help="instead of a run: regroup one result folder of CAPTURE into the folder "
+                        "OUT (captures without ground truth, e.g. for lab.evaluate.overlay)")
     args = p.parse_args(argv)
+    if args.folder:
+        n = regroup_folder(*args.folder)
+        print(f"{n} planes -> {args.folder[2]}")
+        return 0
+    if args.run is None or args.out is None:
+        p.error("RUN and OUT are needed (or --folder RESULT CAPTURE OUT)")
     run = json.loads(args.run.read_text(encoding="utf-8"))
     results = args.results or args.out.with_suffix("")
     seeds = {int(s) for s in args.scenes.split(",") if s}

@@ -212,3 +212,13 @@ def test_rescore_reproduces_the_workers_grouping_and_reports_a_broken_row(tmp_pa
     assert good["planar"]["chamfer"] == pytest.approx(rows[0]["planar"]["chamfer"], abs=1e-9)
     assert (tmp_path / "regrouped" / "val" / "geometry" / "scene" / "planar_mesh.ply").is_file()
     assert "| geometry | 1 (1 failed) |" in r.stdout and "walls" in r.stdout
+    # One folder, no ground truth needed: the same planes, with colours and the report.
+    folder = tmp_path / "folder"
+    r = subprocess.run([sys.executable, "-m", "lab.benchmark.rescore", "--folder",
+                        rows[0]["result_dir"], str(scene), str(folder)], cwd=REPO,
+                       capture_output=True, text=True, timeout=600, check=False)
+    assert r.returncode == 0, r.stderr
+    planes = json.loads((folder / "planes.json").read_text())["planes"]
+    n = len(json.loads((Path(rows[0]["result_dir"]) / "planes.json").read_text())["planes"])
+    assert len(planes) == n and all(len(p["color"]) == 3 for p in planes)
+    assert (folder / "report.json").is_file() and (folder / "planar_mesh.ply").is_file()
