@@ -54,7 +54,7 @@ def splat_depth(depths: np.ndarray, Ks: np.ndarray, poses: np.ndarray, K: np.nda
     """(H, W) the nearest depth of the M depth maps ``depths`` (M, H', W'; 0 none) seen from the
     camera ``K``, ``pose`` (forward-projected to the nearest pixel, 0 where none lands)."""
     h, w = shape
-    out = np.full(h * w, np.inf)
+    flat, depth = [], []
     w2c = np.linalg.inv(pose)
     for d, Kj, Pj in zip(depths, Ks, poses):  # one neighbour per step
         v, u = np.nonzero(d > 0)
@@ -68,5 +68,12 @@ def splat_depth(depths: np.ndarray, Ks: np.ndarray, poses: np.ndarray, K: np.nda
         uv = (cam[front] @ K.T)[:, :2] / zc[front, None]
         ui, vi = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
         inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-        np.minimum.at(out, vi[inside] * w + ui[inside], zc[front][inside])
-    return np.where(np.isfinite(out), out, 0).reshape(h, w).astype(np.float32)
+        flat.append(vi[inside] * w + ui[inside])
+        depth.append(zc[front][inside])
+    out = np.zeros(h * w, np.float32)
+    if flat:
+        idx, z = np.concatenate(flat), np.concatenate(depth)
+        order = np.lexsort((z, idx))  # by pixel, nearest first
+        first = np.unique(idx[order], return_index=True)[1]
+        out[idx[order][first]] = z[order][first]
+    return out.reshape(h, w)
