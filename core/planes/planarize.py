@@ -36,17 +36,27 @@ class _Groups:
         self.present = np.flatnonzero(self.counts)
         self.starts = self.bounds[self.present]
 
-    def segments(self):
-        for i, g in enumerate(self.present):
-            yield i, int(g), int(self.bounds[g]), int(self.bounds[g + 1])
+    def medians(self, grouped: np.ndarray) -> np.ndarray:
+        """Column-wise median per present group of rows already in group order, (G, C): what
+        ``np.median(grouped[s:e], axis=0)`` gives for each segment, from one sort per column
+        (a loop over segments costs a NumPy call per plane, thousands per refit)."""
+        grouped = np.asarray(grouped, dtype=np.float64).reshape(len(grouped), -1)
+        seg = np.repeat(np.arange(len(self.present)), self.counts[self.present])
+        count = self.counts[self.present]
+        lo = self.starts + (count - 1) // 2
+        hi = self.starts + count // 2
+        out = np.empty((len(self.present), grouped.shape[1]), dtype=np.float64)
+        for c in range(grouped.shape[1]):
+            v = grouped[np.lexsort((grouped[:, c], seg)), c]
+            out[:, c] = np.where(lo == hi, v[lo], (v[lo] + v[hi]) / 2.0)
+        return out
 
 
 def group_median(values: np.ndarray, labels: np.ndarray, num_groups: int) -> np.ndarray:
     """Component-wise median of ``values`` (N,C) or (N,) per group ``labels`` (N,) in
     0..num_groups-1, exactly ``np.median`` over each group's rows. Empty groups give 0.
 
-    One sort by label, then one linear-time ``np.median`` (partition) per group: the only loop is
-    over groups (planes, at most a few hundred)."""
+    One sort by label, then one sort per column within the groups (:meth:`_Groups.medians`)."""
     values = np.asarray(values, dtype=np.float64)
     squeeze = values.ndim == 1
     values = values.reshape(len(values), -1)
@@ -54,9 +64,7 @@ def group_median(values: np.ndarray, labels: np.ndarray, num_groups: int) -> np.
     out = np.zeros((num_groups, values.shape[1]), dtype=np.float64)
     if len(labels) and num_groups:
         groups = _Groups(labels, num_groups)
-        vs = values[groups.order]
-        for _, g, s, e in groups.segments():
-            out[g] = np.median(vs[s:e], axis=0)
+        out[groups.present] = groups.medians(values[groups.order])
     return out[:, 0] if squeeze else out
 
 
@@ -73,7 +81,7 @@ def fit_planes(points, normals, labels, num_planes: int | None = None
       median vanishes); offset ``d = -median(p . n)``.
     - Planes without vertices get a zero normal and offset.
 
-    Vectorised over vertices (one sort by label, segment sums); medians loop over planes.
+    Vectorised over vertices and planes (one sort by label, segment sums, sorted medians).
     """
     points = np.asarray(points).reshape(-1, 3)
     labels = _as_labels(labels, len(points))
@@ -103,12 +111,12 @@ def fit_planes(points, normals, labels, num_planes: int | None = None
     flip = dots * np.repeat(sign, counts) < 0
     n[flip] *= -1.0
 
-    for i, g, s, e in groups.segments():
-        med = np.median(n[s:e], axis=0)
-        norm = float(np.linalg.norm(med))
-        nn = med / norm if norm > 1e-8 else ref[i]
-        plane_n[g] = nn
-        offsets[g] = -np.median(p[s:e] @ nn)
+    med = groups.medians(n)
+    norm = np.linalg.norm(med, axis=1, keepdims=True)
+    nn = np.where(norm > 1e-8, med / np.maximum(norm, 1e-300), ref)
+    plane_n[groups.present] = nn
+    dist = np.einsum("ij,ij->i", p, np.repeat(nn, counts, axis=0))
+    offsets[groups.present] = -groups.medians(dist)[:, 0]
     return plane_n, offsets
 
 

@@ -71,16 +71,31 @@ def _neighbour_label_counts(src: np.ndarray, dst: np.ndarray, labels: np.ndarray
     return keys, counts
 
 
+def _may_move(labels, src, dst, degree, points, normals, embeddings, planes,
+              params: RefitParams) -> np.ndarray:
+    """Vertices whose best candidate can differ from their label: those with a neighbour of
+    another label, and those whose own plane costs more than "none" with every edge cut. Every
+    other vertex keeps its label in an ICM pass, so leaving it out changes nothing but the time."""
+    border = np.zeros(len(labels), dtype=bool)
+    border[src[labels[src] != labels[dst]]] = True
+    own = _plane_costs(np.arange(len(labels)), labels, points, normals, embeddings, *planes,
+                       params)
+    return border | ((labels >= 0) & (own >= params.unlabelled_cost
+                                      + params.smoothness * degree))
+
+
 def _icm_pass(labels: np.ndarray, movable: np.ndarray, src, dst, degree, points, normals,
               embeddings, planes, params: RefitParams) -> int:
     """One synchronous pass over the ``movable`` vertices; returns how many changed."""
     plane_n, plane_d, plane_e = planes
     num_planes = len(plane_n)
     base = num_planes + 1
-    keys, counts = _neighbour_label_counts(src, dst, labels, base)
+    movable = movable & _may_move(labels, src, dst, degree, points, normals, embeddings, planes,
+                                  params)
+    e = movable[src]
+    keys, counts = _neighbour_label_counts(src[e], dst[e], labels, base)
     # candidates: (v, own label), (v, none), (v, each neighbour's label)
     mv = np.flatnonzero(movable)
-    e = movable[src]
     cand_v = np.concatenate([mv, mv, src[e]])
     cand_l = np.concatenate([labels[mv], np.full(len(mv), -1), labels[dst[e]]])
     ck = np.unique(cand_v * base + (cand_l + 1))

@@ -47,10 +47,13 @@ def test_group_median_matches_numpy():
     values = rng.normal(size=(1000, 3))
     labels = rng.integers(0, 7, 1000)
     labels[labels == 5] = 6  # group 5 empty
+    labels[labels == 4] = 3
+    labels[[10, 20]] = 4  # group 4: two rows (an even count), group 7: one row
+    labels[30] = 7
     med = group_median(values, labels, 8)
     for g in range(8):
         want = np.median(values[labels == g], axis=0) if (labels == g).any() else np.zeros(3)
-        np.testing.assert_allclose(med[g], want)
+        np.testing.assert_array_equal(med[g], want)
     np.testing.assert_allclose(group_median(values[:, 0], labels, 8), med[:, 0])
 
 
