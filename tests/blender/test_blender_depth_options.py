@@ -15,8 +15,11 @@ def _other_value(prop, current):
         return next(item.identifier for item in prop.enum_items if item.identifier != current)
     if prop.type == "BOOLEAN":
         return not current
-    if prop.type == "STRING":
-        return "/tmp/weights.pt"
+    if prop.type == "STRING":  # a formatted field (--color-intrinsics) names a valid example
+        from core.config import config_fields, field_option
+
+        f = next((f for f in config_fields() if f.name == prop.identifier), None)
+        return (field_option(f).example if f is not None else "") or "/tmp/weights.pt"
     if prop.type == "INT":
         return min(current + 3, prop.hard_max)
     high = min(prop.hard_max, current * 2 if current > 0 else 0.5)
