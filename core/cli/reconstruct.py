@@ -126,9 +126,6 @@ def parse_config(argv: list[str]) -> tuple[argparse.Namespace, ReconstructionCon
 def main(argv: list[str]) -> int:
     args, config = parse_config(argv)
     progress = Progress(weights=_weights(config))
-    if config.online and config.color_intrinsics.strip():  # the online reader takes no override
-        progress.error("--color-intrinsics is not supported with --online yet (run offline)")
-        return 2
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         # Imported here: this module's parser also serves the Blender side, which has no OpenCV.

@@ -32,6 +32,7 @@ from ..depth.sensor import depth_intrinsics, load_color_for_depth, load_depth
 from ..errors import CaptureError, EmptyResultError
 from ..imageio import working_size
 from ..progress import Progress
+from ..readers.color_intrinsics import with_color_intrinsics
 from ..results.stale import clean_stale_partials, mark_owner
 from ..results.write import write_result
 from ..results.writer import OutputLock, ResultWriter
@@ -51,15 +52,15 @@ def _reconstructor(config: ReconstructionConfig, provider, device: str) -> Onlin
                                config.online_plane_params(), provider, device, config.max_depth)
 
 
-def _load(sk, config: ReconstructionConfig, n: int):
-    frame = sk.frame
+def _load(capture: Capture, frame_index: int, config: ReconstructionConfig, n: int):
+    frame = capture.frames[frame_index]
     if frame.depth_path is None:
         raise EmptyResultError(
-            f"{sk.capture.root}: frame {frame.name} has no depth image; online reconstruction "
+            f"{capture.root}: frame {frame.name} has no depth image; online reconstruction "
             "needs depth")
     size = working_size(frame, config.max_width)
     try:
-        depth = load_depth(sk.capture, frame, size, config.min_depth_confidence)
+        depth = load_depth(capture, frame, size, config.min_depth_confidence)
         color = load_color_for_depth(frame, size)
     except CaptureError as exc:
         raise CaptureError(f"keyframe {n + 1} (frame {frame.name}): {exc}") from None
@@ -152,7 +153,7 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
                              sleep=idle)
     names: list[str] = []
     keep: list[int] = []
-    rec, update, capture, pub = None, None, None, None
+    rec, update, capture, pub, read = None, None, None, None, None
     shift = np.zeros(3)  # re-centring (core/capture.py), from the first keyframe's position
     total = None
     for sk in stream:
@@ -165,11 +166,12 @@ def _run(capture_path, out_dir: Path, partials: Path, config: ReconstructionConf
             shift = origin_offset(sk.frame.cam_to_world[:3, 3])
             if not config.follow:
                 total = len(sk.capture.frames)
-        capture = sk.capture
+        if sk.capture is not read:  # a followed folder is read again as it grows
+            read, capture = sk.capture, with_color_intrinsics(sk.capture, config.color_intrinsics)
         names.append(sk.frame.name)
         keep.append(sk.frame_index)
         t0 = time.perf_counter()
-        color, depth, K, pose = _load(sk, config, len(names) - 1)
+        color, depth, K, pose = _load(capture, sk.frame_index, config, len(names) - 1)
         pose = np.array(pose, np.float64)
         pose[:3, 3] -= shift
         rec.add_keyframe(color, depth, K, pose, read_seconds=time.perf_counter() - t0)

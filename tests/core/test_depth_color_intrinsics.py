@@ -18,7 +18,12 @@ import pytest
 
 from core.capture import scale_intrinsics
 from core.config import ReconstructionConfig
-from core.depth.sensor import depth_intrinsics, load_depth, load_depth_in_color
+from core.depth.sensor import (
+    depth_intrinsics,
+    load_color_for_depth,
+    load_depth,
+    load_depth_in_color,
+)
 from core.errors import CaptureError
 from core.readers import read_capture
 from core.readers.color_intrinsics import with_color_intrinsics
@@ -93,13 +98,31 @@ def test_a_principal_point_outside_the_images_names_the_flag_and_frame(capture_d
         with_color_intrinsics(read_capture(capture_dir), "100,100,640,240")
 
 
-def test_cli_refuses_a_bad_value_and_online_use(tmp_path, capture_dir):
+def test_cli_refuses_a_bad_value(tmp_path, capture_dir):
     base = [sys.executable, "-m", "core", "reconstruct", str(capture_dir), "--out",
             str(tmp_path / "out")]
     bad = subprocess.run(base + ["--color-intrinsics", "525,525"], capture_output=True,
                          text=True, check=False)
     assert bad.returncode == 2 and "--color-intrinsics must be four numbers" in bad.stderr
-    online = subprocess.run(base + ["--color-intrinsics", "100,100,80,60", "--online"],
+    online = subprocess.run(base + ["--color-intrinsics", "100,100,640,60", "--online"],
                             capture_output=True, text=True, check=False)
-    assert online.returncode == 2 and "not supported with --online" in online.stdout
+    assert online.returncode == 1 and "--color-intrinsics" in online.stdout
+    assert "frame-000000" in online.stdout
     assert not (tmp_path / "out").exists()
+
+
+def test_the_online_mode_reads_colour_with_the_override(capture_dir):
+    """The online loader warps colour into the depth pixels with the overridden colour K: the
+    colour it gives is the offline loader's for the same overridden frame, and differs from the
+    colour without the override."""
+    from core.online.pipeline import _load
+
+    config = ReconstructionConfig(color_intrinsics="120,120,80,60")
+    plain = read_capture(capture_dir)
+    fixed = with_color_intrinsics(plain, config.color_intrinsics)
+    color, depth, K, _ = _load(fixed, 1, config, 1)
+    size = depth.shape[::-1]
+    want = load_color_for_depth(fixed.frames[1], size)
+    np.testing.assert_array_equal(color, want)
+    np.testing.assert_allclose(K, depth_intrinsics(plain.frames[1], size))
+    assert np.abs(color.astype(float) - _load(plain, 1, config, 1)[0]).mean() > 1.0
