@@ -209,6 +209,10 @@ class ReconstructionConfig:
     refit_smoothness: float = option(
         2.0, "global refit: cost of a mesh edge whose two ends get different planes",
         group="grouping", min=0.0, max=100.0)
+    stereo_refit_rounds: int = option(
+        0, "global refit rounds on stereo depth (--depth mvs; --refit-rounds is for sensor "
+           "depth): its 2 cm distance scale and normal gate unlabel much of a stereo mesh (0: off)",
+        group="grouping", min=0, max=100)
     # Online mode (docs/METHOD.md, Online).
     online: bool = option(False, "incremental: keyframes in order, planes by mean-shift, a "
                                  "partial result every --online-every keyframes (method "
@@ -285,13 +289,16 @@ class ReconstructionConfig:
                           max_depth=self.max_depth, weight_cap=self.weight_cap,
                           memory_budget_bytes=self.memory_budget_bytes())
 
-    def grouping_params(self):
+    def grouping_params(self, stereo: bool = False):
+        """Grouping parameters; ``stereo``: for a mesh fused from stereo depth (the refit's
+        rounds are ``stereo_refit_rounds`` then)."""
         from .planes.grouping import GroupingParams
 
         return GroupingParams(seed=self.seed, embedding_radius=self.embedding_radius,
                               embedding_normal_threshold=self.embedding_normal_threshold,
                               merge_embedding_distance=self.merge_embedding_distance,
-                              refit_rounds=self.refit_rounds,
+                              refit_rounds=self.stereo_refit_rounds if stereo
+                              else self.refit_rounds,
                               refit_smoothness=self.refit_smoothness)
 
     def join_params(self):

@@ -79,7 +79,8 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         progress.stage("grouping", f"finding planes ({config.method})")
         labels = group_planes(mesh.vertices, mesh.normals, mesh.edges,
                               method="geometry" if embeddings is None else "embedding",
-                              embeddings=embeddings, params=config.grouping_params(),
+                              embeddings=embeddings,
+                              params=config.grouping_params(stereo=frames.source is not None),
                               progress=progress.update, device=device,
                               views=frames, join=config.join_params())
 

@@ -243,3 +243,16 @@ def test_worker_mvs_on_a_nerfstudio_capture(repo_root, scene, tmp_path):
     planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
     assert any(abs(p["normal"][2]) > 0.99 and abs(abs(p["offset"]) - WALL_Z) < 0.05
                for p in planes)
+
+
+def test_worker_refit_rounds_follow_the_depth_source(repo_root, scene, tmp_path):
+    # the global refit's 2 cm distance scale fits sensor depth; on stereo depth it runs only with
+    # --stereo-refit-rounds (docs/METHOD.md, Refitting all planes together)
+    capture = write_capture(tmp_path / "rgbd", scene, with_depth=True)
+    refits = {}
+    for name, args in {"mvs": ("--depth", "mvs"), "sensor": ("--depth", "sensor"),
+                       "mvs refit": ("--depth", "mvs", "--stereo-refit-rounds", "2")}.items():
+        proc, _ = worker(repo_root, capture, tmp_path / name, "--method", "geometry", *args)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        refits[name] = "refitting all planes together" in proc.stdout
+    assert refits == {"mvs": False, "sensor": True, "mvs refit": True}
