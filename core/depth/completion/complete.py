@@ -79,8 +79,8 @@ def checked(fills: np.ndarray, owner: np.ndarray, completed: np.ndarray, stereo:
         if not has.any():
             continue
         depth = np.where(completed[i] > 0, completed[i], fills[i])
-        ok = check_fills(i, nb, depth, completed, stereo, Ks, poses, p, dev) if len(nb) else \
-            np.zeros(has.shape, bool)
+        ok = check_fills(i, nb, depth, completed, stereo, Ks, poses, p, dev, has) if len(nb) \
+            else np.zeros(has.shape, bool)
         out[i] = np.where(ok & has, fills[i], 0)
         out[i] = drop_weak_planes(out[i], owner[i], has, p.min_kept_share)
     return out

@@ -2,7 +2,7 @@
 
 A fill is kept where (1) at least ``agree_views`` neighbouring keyframes' depth (stereo or
 filled) confirms it by the stereo's own geometric consistency test
-(:func:`core.depth.mvs.consistency.consistent_views`), and (2) no neighbour's *confident stereo*
+(:func:`core.depth.mvs.consistency.confirmed`), and (2) no neighbour's *confident stereo*
 depth says the filled point is empty space: projected into that view it would lie more than
 ``free_space_rel`` in front of the surface that view measured there.
 """
@@ -12,8 +12,23 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..mvs.consistency import consistent_views
-from ..mvs.sweep import pixel_rays
+from ..mvs.consistency import confirmed, map_pixels, nearest_pixel, pair_maps
+
+
+def in_front(forward, d: torch.Tensor, others: torch.Tensor, rel: float) -> torch.Tensor:
+    """(N,) number of the M depth maps ``others`` (M, H, W; 0 none) in which the N points (their
+    :func:`~core.depth.mvs.consistency.nearest_pixel` there ``forward``, depth ``d`` > 0 here) lie
+    more than ``rel`` (relative) in front of the measured depth."""
+    _, _, flat, inside, z = forward
+    seen = others.reshape(len(others), -1).gather(1, flat)
+    return (inside & (seen > 0) & (z < seen * (1.0 - rel))).sum(0)
+
+
+def _forward(u, v, d, K, pose, K_others, pose_others, h: int, w: int):
+    """The pixels' nearest pixel in the other views (:func:`nearest_pixel`) and their depth."""
+    A, b = pair_maps(K, pose, K_others, pose_others)
+    x, y, z = map_pixels(A, b, u, v, d)
+    return nearest_pixel(x, y, z, h, w) + (z,)
 
 
 def free_space_conflicts(depth: torch.Tensor, K: torch.Tensor, pose: torch.Tensor,
@@ -21,32 +36,37 @@ def free_space_conflicts(depth: torch.Tensor, K: torch.Tensor, pose: torch.Tenso
                          rel: float) -> torch.Tensor:
     """(H, W) number of the M depth maps ``others`` (M, H, W; 0 none) in which the point of a
     pixel of ``depth`` (H, W) lies more than ``rel`` (relative) in front of the measured depth."""
-    M, h, w = others.shape
-    pts = (pixel_rays(K, h, w) * depth.reshape(1, -1)).T @ pose[:3, :3].T + pose[:3, 3]
-    w2c = torch.linalg.inv(pose_others)
-    cam = torch.einsum("mij,pj->mpi", w2c[:, :3, :3], pts) + w2c[:, None, :3, 3]
-    z = cam[..., 2]
-    uv = torch.einsum("mij,mpj->mpi", K_others, cam)[..., :2] / z.clamp_min(1e-6)[..., None]
-    ui, vi = uv[..., 0].round().long(), uv[..., 1].round().long()
-    inside = (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    seen = others.reshape(M, -1).gather(1, vi.clamp(0, h - 1) * w + ui.clamp(0, w - 1))
-    bad = inside & (seen > 0) & (depth.reshape(1, -1) > 0) & (z < seen * (1.0 - rel))
-    return bad.sum(0).reshape(h, w)
+    _, h, w = others.shape
+    flat = torch.nonzero(depth.reshape(-1) > 0)[:, 0]
+    out = torch.zeros(h * w, dtype=torch.long, device=depth.device)
+    if len(flat):
+        u, v, d = (flat % w).to(depth.dtype), (flat // w).to(depth.dtype), depth.reshape(-1)[flat]
+        out[flat] = in_front(_forward(u, v, d, K, pose, K_others, pose_others, h, w), d, others,
+                             rel)
+    return out.reshape(depth.shape)
 
 
 def check_fills(i: int, nb: np.ndarray, depth: np.ndarray, completed: np.ndarray,
                 stereo: np.ndarray, Ks: np.ndarray, poses: np.ndarray, params,
-                dev: torch.device) -> np.ndarray:
+                dev: torch.device, pixels: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: the pixels of keyframe ``i``'s ``depth`` (stereo and fills) that pass both
     checks against keyframes ``nb``'s ``completed`` depth (``stereo``: their confident stereo
-    depth alone)."""
+    depth alone); only the ``pixels`` (H, W) bool (default: all) are checked, the rest False."""
     t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64, device=dev)
-    d = t(depth)
-    agree = consistent_views(d, t(Ks[i]), t(poses[i]), t(completed[nb]), t(Ks[nb]), t(poses[nb]),
-                             params.agree_pixels, params.agree_rel_depth)
-    conflict = free_space_conflicts(d, t(Ks[i]), t(poses[i]), t(stereo[nb]), t(Ks[nb]),
-                                    t(poses[nb]), params.free_space_rel)
-    return ((agree >= min(params.agree_views, len(nb))) & (conflict == 0)).cpu().numpy()
+    h, w = depth.shape
+    todo = depth > 0 if pixels is None else pixels & (depth > 0)
+    flat = np.flatnonzero(todo)
+    out = np.zeros(h * w, bool)
+    if not len(flat):
+        return out.reshape(h, w)
+    u, v, d = t(flat % w), t(flat // w), t(depth.ravel()[flat])
+    K, pose, K_nb, pose_nb = t(Ks[i]), t(poses[i]), t(Ks[nb]), t(poses[nb])
+    forward = _forward(u, v, d, K, pose, K_nb, pose_nb, h, w)
+    agree = confirmed(u, v, d, K, pose, t(completed[nb]), K_nb, pose_nb, params.agree_pixels,
+                      params.agree_rel_depth, forward[:4])
+    conflict = in_front(forward, d, t(stereo[nb]), params.free_space_rel)
+    out[flat] = ((agree >= min(params.agree_views, len(nb))) & (conflict == 0)).cpu().numpy()
+    return out.reshape(h, w)
 
 
 def splat_depth(depths: np.ndarray, Ks: np.ndarray, poses: np.ndarray, K: np.ndarray,
@@ -61,19 +81,20 @@ def splat_depth(depths: np.ndarray, Ks: np.ndarray, poses: np.ndarray, K: np.nda
         if not len(u):
             continue
         z = d[v, u].astype(np.float64)
-        pts = (np.stack([u, v, np.ones_like(u)], 1) @ np.linalg.inv(Kj).T) * z[:, None]
-        cam = (pts @ Pj[:3, :3].T + Pj[:3, 3]) @ w2c[:3, :3].T + w2c[:3, 3]
-        zc = cam[:, 2]
-        front = zc > 1e-6
-        uv = (cam[front] @ K.T)[:, :2] / zc[front, None]
-        ui, vi = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+        # Pixel [u, v, 1] at depth z lands at z A [u, v, 1] + b in this camera's coordinates.
+        R = w2c[:3, :3] @ Pj[:3, :3]
+        A = R @ np.linalg.inv(Kj)
+        b = w2c[:3, :3] @ Pj[:3, 3] + w2c[:3, 3]
+        zc = (A[2, 0] * u + A[2, 1] * v + A[2, 2]) * z + b[2]
+        front = np.flatnonzero(zc > 1e-6)
+        u, v, z, zc = u[front], v[front], z[front], zc[front]
+        KA, Kb = K[:2] @ A, K[:2] @ b
+        ui = np.round(((KA[0, 0] * u + KA[0, 1] * v + KA[0, 2]) * z + Kb[0]) / zc).astype(np.int64)
+        vi = np.round(((KA[1, 0] * u + KA[1, 1] * v + KA[1, 2]) * z + Kb[1]) / zc).astype(np.int64)
         inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
         flat.append(vi[inside] * w + ui[inside])
-        depth.append(zc[front][inside])
-    out = np.zeros(h * w, np.float32)
-    if flat:
-        idx, z = np.concatenate(flat), np.concatenate(depth)
-        order = np.lexsort((z, idx))  # by pixel, nearest first
-        first = np.unique(idx[order], return_index=True)[1]
-        out[idx[order][first]] = z[order][first]
-    return out.reshape(h, w)
+        depth.append(zc[inside])
+    out = np.full(h * w, np.inf)
+    if flat:  # the nearest depth per pixel
+        np.minimum.at(out, np.concatenate(flat), np.concatenate(depth))
+    return np.where(np.isfinite(out), out, 0).astype(np.float32).reshape(h, w)
