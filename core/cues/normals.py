@@ -49,14 +49,15 @@ def smooth_points(points: np.ndarray, valid: np.ndarray, window: int
     return mean, cnt
 
 
-def _shift(a: np.ndarray, dy: int, dx: int, fill=0) -> np.ndarray:
-    """``out[y, x] = a[y + dy, x + dx]`` (``fill`` outside the image)."""
-    out = np.full_like(a, fill)
+def _shifted(a: np.ndarray, r: int):
+    """``at(dy, dx)``: the view ``out[y, x] = a[y + dy, x + dx]`` (zero / False outside the
+    image) for ``|dy|, |dx| <= r``, from one padded copy of ``a``."""
     h, w = a.shape[:2]
-    ys, yd = (slice(dy, h), slice(0, h - dy)) if dy >= 0 else (slice(0, h + dy), slice(-dy, h))
-    xs, xd = (slice(dx, w), slice(0, w - dx)) if dx >= 0 else (slice(0, w + dx), slice(-dx, w))
-    out[yd, xd] = a[ys, xs]
-    return out
+    pad = np.pad(a, ((r, r), (r, r)) + ((0, 0),) * (a.ndim - 2))
+
+    def at(dy: int, dx: int) -> np.ndarray:
+        return pad[r + dy:r + dy + h, r + dx:r + dx + w]
+    return at
 
 
 def normals_from_depth(depth: np.ndarray, K: np.ndarray, window: int = 7, step: int = 3,
@@ -73,35 +74,45 @@ def normals_from_depth(depth: np.ndarray, K: np.ndarray, window: int = 7, step: 
     valid = np.isfinite(depth) & (depth > 0)
     depth = np.where(valid, depth, 0).astype(np.float32)
     pts = backproject(depth, K)
-    mean, cnt = smooth_points(pts, valid, window)
+    # channel planes (x, y, z) rather than (H, W, 3): the same arithmetic on contiguous arrays
+    wgt = valid.astype(np.float64)
+    cnt = _box(wgt, window)
+    empty = cnt <= 0
+    m = []
+    for i in range(3):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mi = _box(pts[..., i].astype(np.float64) * wgt, window) / cnt
+        mi[empty] = 0
+        m.append(mi)
     ok = cnt > 0.5 * window * window  # the smoothed point exists (its own depth may be missing)
-    z = mean[..., 2]
+    z = m[2]
     with np.errstate(invalid="ignore", divide="ignore"):
         inv = np.where(z > 0, 1.0 / z, 0.0)
-    parts = {}
-    for name, (dy, dx) in {"r": (0, step), "l": (0, -step), "d": (step, 0),
-                           "u": (-step, 0)}.items():
-        parts[name] = (_shift(mean, dy, dx), _shift(ok, dy, dx, False), _shift(inv, dy, dx))
-    gx = parts["r"][0] - parts["l"][0]
-    gy = parts["d"][0] - parts["u"][0]
-    n = np.cross(gx, gy)
-    ok = valid & ok & parts["r"][1] & parts["l"][1] & parts["d"][1] & parts["u"][1]
+    # the stencil's four neighbours as views into zero-padded copies
+    at_m = [_shifted(mi, step) for mi in m]
+    at_ok, at_inv = _shifted(ok, step), _shifted(inv, step)
+    gx = [a(0, step) - a(0, -step) for a in at_m]
+    gy = [a(step, 0) - a(-step, 0) for a in at_m]
+    n = [gx[1] * gy[2] - gx[2] * gy[1], gx[2] * gy[0] - gx[0] * gy[2],
+         gx[0] * gy[1] - gx[1] * gy[0]]
+    ok = valid & ok & at_ok(0, step) & at_ok(0, -step) & at_ok(step, 0) & at_ok(-step, 0)
     support = ok.copy()
     # Inverse depth is affine in the pixel coordinates on a plane, so its second difference
     # across the stencil is ~0 there (even at grazing angles) and large across a depth jump.
-    ok &= np.abs(parts["r"][2] + parts["l"][2] - 2 * inv) < jump * inv
-    ok &= np.abs(parts["d"][2] + parts["u"][2] - 2 * inv) < jump * inv
-    norm = np.linalg.norm(n, axis=-1)
+    ok &= np.abs(at_inv(0, step) + at_inv(0, -step) - 2 * inv) < jump * inv
+    ok &= np.abs(at_inv(step, 0) + at_inv(-step, 0) - 2 * inv) < jump * inv
+    norm = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
     ok &= norm > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        n = n / norm[..., None]
+        n = [ni / norm for ni in n]
     # Towards the camera: n . p < 0.
-    flip = (n * mean).sum(-1) > 0
-    n[flip] *= -1
-    n[~ok] = 0
+    sign = np.where(n[0] * m[0] + n[1] * m[1] + n[2] * m[2] > 0, -1.0, 1.0)
+    out = np.empty(depth.shape + (3,), np.float32)
+    for i in range(3):
+        out[..., i] = np.where(ok, n[i] * sign, 0)
     if return_support:
-        return n.astype(np.float32), ok, support
-    return n.astype(np.float32), ok
+        return out, ok, support
+    return out, ok
 
 
 def normal_curvature(normals: np.ndarray, valid: np.ndarray, offset: int = 8) -> np.ndarray:
@@ -114,12 +125,14 @@ def normal_curvature(normals: np.ndarray, valid: np.ndarray, offset: int = 8) ->
     itself scores high. ``pi`` where the pixel is invalid, 0 where no neighbour is valid.
     """
     axes = []
+    planes = [np.ascontiguousarray(normals[..., i]) for i in range(3)]
+    at_n, at_v = [_shifted(c, offset) for c in planes], _shifted(valid, offset)
     for pair in (((0, offset), (0, -offset)), ((offset, 0), (-offset, 0))):
         best = np.full(normals.shape[:2], -2.0, np.float32)
         for dy, dx in pair:
-            nb = _shift(normals, dy, dx)
-            nv = _shift(valid, dy, dx, False)
-            best = np.where(nv, np.maximum(best, (normals * nb).sum(-1)), best)
+            dot = planes[0] * at_n[0](dy, dx) + planes[1] * at_n[1](dy, dx) \
+                + planes[2] * at_n[2](dy, dx)
+            best = np.where(at_v(dy, dx), np.maximum(best, dot), best)
         axes.append(np.where(best < -1.5, 1.0, best))  # no valid neighbour on this axis: flat
     dot = np.minimum(axes[0], axes[1])
     ang = np.arccos(np.clip(dot, -1.0, 1.0)).astype(np.float32)

@@ -116,13 +116,57 @@ def _lab(color: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(color, dtype=np.float32), cv2.COLOR_RGB2Lab)
 
 
+def smallest_eigenvector(cov: np.ndarray) -> np.ndarray:
+    """(R, 3) unit eigenvectors of the smallest eigenvalue of symmetric (R, 3, 3) matrices, up to
+    sign.
+
+    Closed form (the trigonometric eigenvalue, then the longest cross product of two rows of
+    ``cov - lambda I``): 3x faster than a batched ``np.linalg.eigh`` (1.5-4 us per 3x3 on these
+    cores) on 600 matrices; small batches, and matrices whose two smallest eigenvalues are too
+    close for the cross product (a line of points, one point, none), go to ``eigh``.
+    """
+    cov = np.asarray(cov, dtype=np.float64)
+    out = np.zeros(cov.shape[:-1])
+    if len(cov) < 128:  # the closed form's three dozen array operations cost more than eigh
+        if len(cov):
+            out[:] = np.linalg.eigh(cov)[1][:, :, 0]
+        return out
+    a00, a11, a22 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
+    a01, a02, a12 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
+    q = (a00 + a11 + a22) / 3
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    off = a01 * a01 + a02 * a02 + a12 * a12
+    pp = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2 * off) / 6)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+               + a02 * (a01 * a12 - b11 * a02))
+        r = np.clip(det / (2 * pp ** 3), -1, 1)
+        lam = q + 2 * pp * np.cos(np.arccos(r) / 3 + 2 * np.pi / 3)
+        m00, m11, m22 = a00 - lam, a11 - lam, a22 - lam
+        # cross products of the rows of cov - lam I: (0, 1), (0, 2), (1, 2)
+        c = (np.stack([a01 * a12 - a02 * m11, a02 * a01 - m00 * a12, m00 * m11 - a01 * a01], 1),
+             np.stack([a01 * m22 - a02 * a12, a02 * a02 - m00 * m22, m00 * a12 - a01 * a02], 1),
+             np.stack([m11 * m22 - a12 * a12, a12 * a02 - a01 * m22, a01 * a12 - m11 * a02], 1))
+        n2 = [np.einsum("ij,ij->i", x, x) for x in c]
+        best = np.where(n2[0] >= n2[1], 0, 1)
+        best = np.where(n2[2] > np.maximum(n2[0], n2[1]), 2, best)
+        pick = np.where((best == 0)[:, None], c[0], np.where((best == 1)[:, None], c[1], c[2]))
+        cmax = np.sqrt(np.maximum(np.maximum(n2[0], n2[1]), n2[2]))
+        ok = np.isfinite(cmax) & (pp > 0) & (cmax > 1e-3 * pp * pp)
+        out[ok] = pick[ok] / cmax[ok, None]
+    bad = np.flatnonzero(~ok)
+    if len(bad):
+        out[bad] = np.linalg.eigh(cov[bad])[1][:, :, 0]
+    return out
+
+
 def _plane_fit(n: np.ndarray, s1: np.ndarray, s2: np.ndarray):
-    """Plane of each moment set: normals (R,3), offsets (R,) with n . x + d = 0, eigenvalues."""
+    """Plane of each moment set: normals (R,3) (sign arbitrary), offsets (R,) with
+    n . x + d = 0, means (R,3)."""
     nn = np.maximum(n, 1)[:, None]
     mean = s1 / nn
     cov = s2 / nn[..., None] - mean[:, :, None] * mean[:, None, :]
-    _w, v = np.linalg.eigh(cov)
-    normal = v[:, :, 0]
+    normal = smallest_eigenvector(cov)
     return normal, -(normal * mean).sum(1), mean
 
 
@@ -303,9 +347,19 @@ def _texture(lab_blur: np.ndarray, labels: np.ndarray, p: TrainingFreeParams) ->
     return np.where(border, np.nan, mag).astype(np.float32)
 
 
-def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: TrainingFreeParams):
+def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: TrainingFreeParams,
+                where: np.ndarray | None = None):
     """Per region pair: whether the union still fits one plane (module doc, step 4), and the larger
-    of the two sides' RMS distances to the union's plane over the tolerance (a cost)."""
+    of the two sides' RMS distances to the union's plane over the tolerance (a cost).
+
+    ``where`` (bool per pair): fit only those pairs; the others get ``False`` and cost 0."""
+    if where is not None:
+        fits = np.zeros(len(ea), bool)
+        cost = np.zeros(len(ea))
+        sel = np.flatnonzero(where)
+        if len(sel):
+            fits[sel], cost[sel] = _union_fits(regions, ea[sel], eb[sel], p)
+        return fits, cost
     n_a, n_b = regions.n[ea], regions.n[eb]
     normal_u, d_u, mean_u = _plane_fit(n_a + n_b, regions.s1[ea] + regions.s1[eb],
                                        regions.s2[ea] + regions.s2[eb])
@@ -316,9 +370,13 @@ def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: Training
     z = mean_u[:, 2]
     tol = p.plane_tol + p.plane_tol_rel * z * z
     fits = (rms_a < tol) & (rms_b < tol)
-    normal_r, _, _ = _plane_fit(regions.n, regions.s1, regions.s2)
-    dot = np.abs((normal_r[ea] * normal_r[eb]).sum(1))
     big = (n_a >= p.min_fit_pixels) & (n_b >= p.min_fit_pixels)
+    # the regions' own planes, fitted only for the regions of pairs that take the normal test
+    used, inv = np.unique(np.concatenate([ea[big], eb[big]]), return_inverse=True)
+    normal_r, _, _ = _plane_fit(regions.n[used], regions.s1[used], regions.s2[used])
+    nb = int(big.sum())
+    dot = np.ones(len(ea))
+    dot[big] = np.abs((normal_r[inv[:nb]] * normal_r[inv[nb:]]).sum(1))
     fits &= ~big | (dot > np.cos(np.deg2rad(p.normal_angle_deg)))
     return fits, np.maximum(rms_a, rms_b) / tol
 
@@ -335,13 +393,14 @@ def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: in
             break
         ia, ib = np.triu_indices(len(big), 1)
         ea, eb = big[ia], big[ib]
-        fits, geo_cost = _union_fits(regions, ea, eb, p)
         nn = np.maximum(regions.n, 1)[:, None]
         mean = regions.c1 / nn
         cdiff = np.linalg.norm(mean[ea] - mean[eb], axis=1)
         std = regions.color_std()
         ctol = p.far_color_tol + p.color_texture * np.minimum(std[ea], std[eb])
-        cand = fits & (cdiff < ctol) & regions.texture_compatible(ea, eb, p)
+        alike = (cdiff < ctol) & regions.texture_compatible(ea, eb, p)
+        fits, geo_cost = _union_fits(regions, ea, eb, p, alike)
+        cand = fits & alike
         if not cand.any():
             break
         merged = _apply_merges(regions, mapping, cand, cdiff / ctol + geo_cost, ea, eb)
@@ -420,16 +479,21 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
         if len(ea) == 0:
             break
         n_a, n_b = regions.n[ea], regions.n[eb]
-        fits, geo_cost = _union_fits(regions, ea, eb, p)
-        geom = fits & (jcnt <= p.max_jump_fraction * cnt)
+        jump_ok = jcnt <= p.max_jump_fraction * cnt
         texture_ok = regions.texture_compatible(ea, eb, p)
         std = regions.color_std()
         cdiff = np.linalg.norm(dsum, axis=1) / np.maximum(cnt, 1)
         ctol = p.color_tol + p.color_texture * np.minimum(std[ea], std[eb])
+        color_ok = texture_ok & (cdiff < ctol)
+        small = np.minimum(n_a, n_b) < p.min_area * total
+        # The plane fit of the union (the costly part) only where an edge can still be a
+        # candidate of either phase; the others' cost is never read.
+        fits, geo_cost = _union_fits(regions, ea, eb, p, jump_ok & (color_ok | small))
+        geom = fits & jump_ok
         cost = cdiff / ctol + geo_cost
-        cand = geom & texture_ok & (cdiff < ctol)
+        cand = geom & color_ok
         if not cand.any():  # phase two: small regions join their cheapest coplanar neighbour
-            cand = geom & (np.minimum(n_a, n_b) < p.min_area * total)
+            cand = geom & small
             if not cand.any():
                 break
         merged = _apply_merges(regions, mapping, cand, cost, ea, eb)

@@ -359,3 +359,29 @@ def test_make_provider_names():
         make_provider("magic")
     with pytest.raises(ValueError, match="instance masks"):
         make_provider("oracle")
+
+
+def test_smallest_eigenvector_matches_eigh_on_plane_fits_and_degenerate_sets():
+    """The closed-form plane normal of the region merge agrees with LAPACK's (up to sign) on
+    flat, thick, line-like and single-point moment sets, batched past the closed-form size."""
+    from core.cues.training_free import smallest_eigenvector
+
+    rng = np.random.default_rng(3)
+    covs = []
+    for i in range(400):
+        k = [1, 2, 3, 10, 60][i % 5]
+        pts = rng.normal(size=(k, 3)) * np.array([1.0, 0.5, [1e-3, 1e-2, 0.3][i % 3]])
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        pts = pts @ q.T + rng.normal(size=3)
+        covs.append(np.cov(pts.T, bias=True) if k > 1 else np.zeros((3, 3)))
+    covs = np.array(covs)
+    for batch in (covs[:50], covs):
+        v = smallest_eigenvector(batch)
+        ref_w, ref_v = np.linalg.eigh(batch)
+        assert np.allclose(np.linalg.norm(v, axis=1), 1)
+        # each is an eigenvector of the smallest eigenvalue
+        resid = np.einsum("rij,rj->ri", batch, v) - ref_w[:, :1] * v
+        assert np.abs(resid).max() < 1e-9
+        distinct = ref_w[:, 1] - ref_w[:, 0] > 1e-6 * np.maximum(ref_w[:, 2], 1e-300)
+        dots = np.abs((v * ref_v[:, :, 0]).sum(1))
+        assert np.all(dots[distinct] > 1 - 1e-9)
