@@ -4,12 +4,16 @@ per-camera-pair maps, the checks on the pixels with depth only, the vectorised s
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 
+from core.depth.completion.fill import nearest_confident, nearest_confident_in_segment
 from core.depth.completion.params import CompletionParams
+from core.depth.completion.planes import _ransac_round, _refit, _solve3, rel_error
 from core.depth.completion.views import check_fills, free_space_conflicts, splat_depth
 from core.depth.mvs.consistency import consistent_views
+from core.depth.mvs.refine import subbin_minimum
 
 H, W = 30, 40
 K = np.array([[40.0, 0, 19.5], [0, 40.0, 14.5], [0, 0, 1]])
@@ -167,3 +171,90 @@ def test_splat_depth_equals_the_per_point_reference():
         want = reference_splat(depths[1:], Ks[1:], poses[1:], Ks[0], poses[0], (H, W))
         np.testing.assert_array_equal(got, want)
         assert (want > 0).mean() > 0.5
+
+
+def reference_subbin_minimum(cost, inv0, step):
+    D = cost.shape[0]
+    idx = cost.argmin(0, keepdim=True)
+    c1 = cost.gather(0, idx)
+    c0 = cost.gather(0, (idx - 1).clamp_min(0))
+    c2 = cost.gather(0, (idx + 1).clamp_max(D - 1))
+    curv = c0 - 2 * c1 + c2
+    interior = (idx > 0) & (idx < D - 1)
+    off = torch.where(interior & (curv > 1e-6), 0.5 * (c0 - c2) / curv.clamp_min(1e-6),
+                      torch.zeros_like(c1)).clamp(-0.5, 0.5)
+    return idx, c1, (inv0 + (idx + off)[0] * step), interior
+
+
+def test_subbin_minimum_takes_the_first_minimum_as_argmin():
+    gen = torch.Generator().manual_seed(0)
+    cost = (torch.rand((16, 20, 30), generator=gen) * 8).round() / 8  # many ties
+    got = subbin_minimum(cost, 0.5, 0.1)
+    want = reference_subbin_minimum(cost, 0.5, 0.1)
+    for a, b in zip(got, want):
+        assert torch.equal(a, b)
+
+
+def reference_ransac_round(seg, u, v, z, n_seg, p, rng):
+    """The plain version: each hypothesis's inliers counted by a bincount over all points."""
+    count = np.bincount(seg, minlength=n_seg)
+    order = np.argsort(seg, kind="stable")
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    offset = (rng.random((n_seg, p.hypotheses, 3)) * count[:, None, None]).astype(int)
+    pick = order[np.minimum(start[:, None, None] + offset, len(seg) - 1)]
+    A = np.stack([u[pick], v[pick], np.ones(pick.shape)], -1)
+    hyp, ok = _solve3(A, 1.0 / z[pick])
+    keys = rng.random(len(seg))
+    sub = np.concatenate([np.flatnonzero(seg == s)[np.argsort(keys[seg == s], kind="stable")]
+                          [:p.score_points] for s in range(n_seg)])
+    s_seg, s_z = seg[sub], z[sub]
+    s_x = np.stack([u[sub], v[sub], np.ones(len(sub))], 1)
+    pz = np.einsum("nti,ni->nt", hyp[s_seg], s_x) * s_z[:, None]
+    good = (np.abs(1.0 - pz) < p.inlier_rel_depth * np.maximum(pz, 1e-6)) & ok[s_seg]
+    scores = np.stack([np.bincount(s_seg, weights=good[:, t], minlength=n_seg)
+                       for t in range(p.hypotheses)], 1)
+    coeffs = hyp[np.arange(n_seg), scores.argmax(1)]
+    inlier = rel_error(coeffs[seg], u, v, z) < p.inlier_rel_depth
+    refit, ok_fit = _refit(seg, u, v, 1.0 / z, inlier, n_seg)
+    use = ok_fit & (np.bincount(seg, weights=inlier, minlength=n_seg) >= 3)
+    coeffs = np.where(use[:, None], refit, coeffs)
+    inlier = rel_error(coeffs[seg], u, v, z) < p.inlier_rel_depth
+    n_in = np.bincount(seg, weights=inlier, minlength=n_seg)
+    return coeffs, (n_in >= p.min_inliers) & (count >= 3), inlier
+
+
+def test_ransac_round_equals_the_plain_version():
+    rng = np.random.default_rng(5)
+    n_seg = 12
+    seg = rng.integers(0, n_seg - 2, 3000)  # the last two segments have no point
+    seg[:3] = 9  # one with three points only
+    u, v = rng.uniform(0, 256, len(seg)), rng.uniform(0, 192, len(seg))
+    q = rng.normal(size=(n_seg, 3)) * [2e-4, 2e-4, 0.05] + [0, 0, 0.5]
+    z = 1.0 / (q[seg, 0] * u + q[seg, 1] * v + q[seg, 2])
+    z[rng.random(len(z)) < 0.3] *= rng.uniform(0.5, 1.5)  # outliers
+    p = CompletionParams(score_points=50)
+    got = _ransac_round(seg, u, v, z, n_seg, p, np.random.default_rng(1))
+    want = reference_ransac_round(seg, u, v, z, n_seg, p, np.random.default_rng(1))
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
+    assert want[1].sum() >= 8  # planes were found: the comparison means something
+
+
+def reference_nearest_in_segment(confident, segments):
+    """One distance transform per segment over the whole image."""
+    out = np.full(confident.shape, -1, np.int64)
+    for s in np.unique(segments):
+        inside = segments == s
+        if (confident & inside).any():
+            out[inside] = nearest_confident(confident & inside)[inside]
+    return out
+
+
+def test_nearest_confident_in_segment_equals_whole_image_transforms():
+    rng = np.random.default_rng(2)
+    segments = cv2.resize(rng.integers(0, 9, (6, 8)).astype(np.int32), (W, H),
+                          interpolation=cv2.INTER_NEAREST)
+    confident = (rng.random((H, W)) < 0.05) & (segments != segments[0, 0])  # one without
+    got = nearest_confident_in_segment(confident, segments)
+    np.testing.assert_array_equal(got, reference_nearest_in_segment(confident, segments))
+    assert (got >= 0).mean() > 0.5 and (got < 0).any()

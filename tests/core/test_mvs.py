@@ -128,7 +128,9 @@ def test_memory_is_estimated_and_refused(scene):
     with pytest.raises(MemoryBudgetError, match="multi-view stereo.*GiB"):
         run(scene, memory_budget_bytes=2**20)
     budget = 40 * 2**20
-    assert choose_chunk(SIZE[1], SIZE[0], MVSParams(), budget) < 64  # fits only in chunks
+    assert choose_chunk(SIZE[1], SIZE[0], MVSParams(max_chunk_bins=64), 2**34) == 64
+    assert choose_chunk(SIZE[1], SIZE[0], MVSParams(max_chunk_bins=64), budget) < 64  # chunks
+    assert choose_chunk(SIZE[1], SIZE[0], MVSParams(), 2**34) == MVSParams().max_chunk_bins
     small = run(scene, memory_budget_bytes=budget)
     assert np.array_equal(small.mask, run(scene).mask)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy.ndimage import find_objects
 
 from .params import CompletionParams
 from .planes import SegmentPlanes
@@ -39,17 +40,10 @@ def nearest_confident_in_segment(confident: np.ndarray, segments: np.ndarray) ->
     labels = segments.ravel()
     n = int(labels.max()) + 1
     has = np.bincount(labels[confident.ravel()], minlength=n) > 0
-    rows, cols = np.divmod(np.arange(h * w), w)
-    lo_r = np.full(n, h)
-    np.minimum.at(lo_r, labels, rows)
-    hi_r = np.zeros(n, np.int64)
-    np.maximum.at(hi_r, labels, rows)
-    lo_c = np.full(n, w)
-    np.minimum.at(lo_c, labels, cols)
-    hi_c = np.zeros(n, np.int64)
-    np.maximum.at(hi_c, labels, cols)
+    boxes = find_objects(segments + 1, max_label=n)  # each segment's bounding box
     for s in np.flatnonzero(has):  # one C distance transform per segment (tens per keyframe)
-        r0, r1, c0, c1 = lo_r[s], hi_r[s] + 1, lo_c[s], hi_c[s] + 1
+        rows, cols = boxes[s]
+        r0, r1, c0, c1 = rows.start, rows.stop, cols.start, cols.stop
         inside = segments[r0:r1, c0:c1] == s
         local = nearest_confident(confident[r0:r1, c0:c1] & inside)
         lr, lc = np.divmod(local, c1 - c0)

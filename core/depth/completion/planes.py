@@ -50,13 +50,15 @@ def _refit(seg: np.ndarray, u, v, iz, inlier: np.ndarray, n_seg: int):
     return _solve3(AtA, Atb)
 
 
-def _per_segment_sample(seg: np.ndarray, n_seg: int, cap: int, rng) -> np.ndarray:
-    """Indices of at most ``cap`` random points of each segment (all of a smaller one)."""
+def _per_segment_sample(seg: np.ndarray, n_seg: int, cap: int, rng) -> tuple:
+    """Indices of at most ``cap`` random points of each segment (all of a smaller one), grouped
+    by segment, and each one's slot (0, 1, ...) within its segment."""
     order = np.lexsort((rng.random(len(seg)), seg))
     count = np.bincount(seg, minlength=n_seg)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
     rank = np.arange(len(seg)) - start[seg[order]]
-    return order[rank < cap]
+    keep = rank < cap
+    return order[keep], rank[keep]
 
 
 def _ransac_round(seg, u, v, z, n_seg: int, p: CompletionParams, rng) -> tuple:
@@ -69,13 +71,17 @@ def _ransac_round(seg, u, v, z, n_seg: int, p: CompletionParams, rng) -> tuple:
     pick = order[np.minimum(start[:, None, None] + offset, len(seg) - 1)]  # (S, T, 3) points
     A = np.stack([u[pick], v[pick], np.ones(pick.shape)], -1)  # (S, T, 3, 3)
     hyp, ok = _solve3(A, 1.0 / z[pick])
-    sub = _per_segment_sample(seg, n_seg, p.score_points, rng)
-    s_seg, s_z = seg[sub], z[sub]
-    s_x = np.stack([u[sub], v[sub], np.ones(len(sub))], 1)
-    pz = np.einsum("nti,ni->nt", hyp[s_seg], s_x) * s_z[:, None]  # (n, T)
-    good = (np.abs(1.0 - pz) < p.inlier_rel_depth * np.maximum(pz, 1e-6)) & ok[s_seg]
-    scores = np.stack([np.bincount(s_seg, weights=good[:, t], minlength=n_seg)
-                       for t in range(p.hypotheses)], 1)
+    sub, slot = _per_segment_sample(seg, n_seg, p.score_points, rng)
+    # The scoring points in one (S, slots) table per segment (padding: z = 0, never an inlier),
+    # so each segment's hypotheses meet its points in one batched product.
+    width = int(slot.max()) + 1 if len(slot) else 1
+    x = np.zeros((n_seg, width, 3))
+    s_z = np.zeros((n_seg, width))
+    x[seg[sub], slot] = np.stack([u[sub], v[sub], np.ones(len(sub))], 1)
+    s_z[seg[sub], slot] = z[sub]
+    pz = np.matmul(x, hyp.transpose(0, 2, 1)) * s_z[..., None]  # (S, slots, T)
+    good = (np.abs(1.0 - pz) < p.inlier_rel_depth * np.maximum(pz, 1e-6)) & ok[:, None, :]
+    scores = good.sum(1)  # (S, T) inliers among the scoring points
     best = scores.argmax(1)
     coeffs = hyp[np.arange(n_seg), best]
     inlier = rel_error(coeffs[seg], u, v, z) < p.inlier_rel_depth

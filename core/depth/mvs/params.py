@@ -37,6 +37,10 @@ class MVSParams:
     consistency_pixels: float = 1.5  # reprojection error, pixels
     consistency_rel_depth: float = 0.02  # relative depth difference
     memory_budget_bytes: int | None = None  # None: core.runtime.default_memory_budget()
+    # Depth bins per sweep chunk at most (fewer when the budget says so): the same result in any
+    # chunking; small chunks keep the temporaries under glibc's mmap threshold (no page faults
+    # per chunk: the RedKitchen sweep 20% fewer CPU seconds than in one 64-bin chunk).
+    max_chunk_bins: int = 16
     # torch threads during the sweep on the CPU (None: unchanged). One: two threads wait on each
     # other when other work shares the cores (docs/METHOD.md, Tuning history).
     cpu_threads: int | None = 1

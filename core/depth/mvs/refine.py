@@ -25,8 +25,7 @@ def subbin_minimum(cost: torch.Tensor, inv0, step: float):
     and its two neighbours (hypothesis k has inverse depth ``inv0 + k * step``; ``inv0`` a scalar
     or (H, W)): ((1, H, W) bin, (1, H, W) cost, (H, W) inverse depth, (1, H, W) interior)."""
     D = cost.shape[0]
-    idx = cost.argmin(0, keepdim=True)  # (1, H, W)
-    c1 = cost.gather(0, idx)
+    c1, idx = cost.min(0, keepdim=True)  # (1, H, W) each; the first minimum, as argmin
     c0 = cost.gather(0, (idx - 1).clamp_min(0))
     c2 = cost.gather(0, (idx + 1).clamp_max(D - 1))
     curv = c0 - 2 * c1 + c2

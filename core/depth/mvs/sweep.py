@@ -29,10 +29,11 @@ def sweep_bytes(h: int, w: int, n_bins: int, n_sources: int, chunk: int) -> int:
 
 
 def choose_chunk(h: int, w: int, params: MVSParams, budget: int) -> int:
-    """The most depth bins per chunk that fit ``budget`` bytes; MemoryBudgetError when none does."""
+    """The most depth bins per chunk, up to ``params.max_chunk_bins``, that fit ``budget`` bytes;
+    MemoryBudgetError when none does."""
     S, D = params.n_sources, params.n_bins
     for chunk in (D, 32, 16, 8, 4, 2, 1):
-        if chunk <= D and sweep_bytes(h, w, D, S, chunk) <= budget:
+        if chunk <= min(D, params.max_chunk_bins) and sweep_bytes(h, w, D, S, chunk) <= budget:
             return chunk
     need = sweep_bytes(h, w, D, S, 1)
     raise MemoryBudgetError(
