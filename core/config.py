@@ -209,6 +209,14 @@ class ReconstructionConfig:
     refit_smoothness: float = option(
         2.0, "global refit: cost of a mesh edge whose two ends get different planes",
         group="grouping", min=0.0, max=100.0)
+    color_split_delta: float = option(
+        18.0, "AirPlanes methods: split off a region of a plane whose colour (CIELAB, lightness "
+              "half-weighted) is farther than this from the plane's own (posters, doors, rugs), "
+              "and join touching coplanar planes of one colour (0: off)",
+        group="grouping", min=0.0, max=200.0)
+    color_split_geometry: bool = option(
+        False, "the colour split and join for geometry-only RANSAC too (it uses no images "
+               "otherwise)", group="grouping")
     stereo_refit_rounds: int = option(
         0, "global refit rounds on stereo depth (--depth mvs; --refit-rounds is for sensor "
            "depth): its 2 cm distance scale and normal gate unlabel much of a stereo mesh (0: off)",
@@ -300,6 +308,17 @@ class ReconstructionConfig:
                               refit_rounds=self.stereo_refit_rounds if stereo
                               else self.refit_rounds,
                               refit_smoothness=self.refit_smoothness)
+
+    def color_split_params(self):
+        """Colour split and join of planes (core/planes/appearance.py) as a
+        :class:`~core.planes.appearance.ColorParams`; None when off or, unless
+        ``color_split_geometry``, for geometry-only RANSAC."""
+        if self.color_split_delta <= 0 or (self.method == "geometry"
+                                           and not self.color_split_geometry):
+            return None
+        from .planes.appearance import ColorJoinParams, ColorParams, ColorSplitParams
+
+        return ColorParams(ColorSplitParams(delta=self.color_split_delta), ColorJoinParams())
 
     def join_params(self):
         """Occlusion-aware joining of coplanar parts (core/planes/occlusion.py); None when off."""

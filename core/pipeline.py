@@ -57,9 +57,11 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
         frames = load_keyframe_depth(capture, keep, config, progress, device)
 
         cues = provider = None
+        split = config.color_split_params()
+        images = keyframe_images(keyframes, frames) if split is not None else None
         if config.method != "geometry":
             progress.stage("cues", f"2-D plane cues ({config.cues})")
-            cues, provider = keyframe_cues(keyframes, frames, config, progress)
+            cues, provider = keyframe_cues(keyframes, frames, config, progress, images)
 
         progress.stage("fusion", "fusing depth into the TSDF")
         volume = fuse(frames, config, device, fusion_channels(frames, cues, provider, config),
@@ -77,12 +79,16 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
             embeddings = mesh.features[:, 1:]  # channel 0 is the planar probability
 
         progress.stage("grouping", f"finding planes ({config.method})")
+        colors = None if split is None else vertex_colors(keyframes, frames, mesh.vertices,
+                                                          images)
+        del images
         labels = group_planes(mesh.vertices, mesh.normals, mesh.edges,
                               method="geometry" if embeddings is None else "embedding",
                               embeddings=embeddings,
                               params=config.grouping_params(stereo=frames.source is not None),
                               progress=progress.update, device=device,
-                              views=frames, join=config.join_params())
+                              views=frames, join=config.join_params(), colors=colors,
+                              color_split=split)
 
         progress.stage("planarize", "planarizing")
         planar = planarize(mesh.vertices, mesh.faces, mesh.normals, labels)
@@ -141,17 +147,32 @@ def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, feature
 
 
 def keyframe_cues(keyframes: Capture, frames: DepthFrames, config: ReconstructionConfig,
-                  progress: Progress):
+                  progress: Progress, images=None):
     """The 2-D plane cues of every keyframe, and the provider that made them."""
     from .cues import config_provider
     from .embeddings.airplanes import compute_cues
 
     provider = config_provider(config, frames.names, keyframes.root)
-    size = (frames.depths.shape[2], frames.depths.shape[1])
-    load = load_color if frames.color_camera else load_color_for_depth
-    colors = [load(f, size) for f in keyframes.frames]
+    colors = keyframe_images(keyframes, frames) if images is None else images
     return compute_cues(colors, frames.depths, frames.Ks, provider,
                         progress=progress.update), provider
+
+
+def keyframe_images(keyframes: Capture, frames: DepthFrames) -> list[np.ndarray]:
+    """Each keyframe's colour in the pixels of its depth map (the cues' and the colour split's
+    input): the sensor's colour warped into the depth camera, or the colour camera's own."""
+    size = (frames.depths.shape[2], frames.depths.shape[1])
+    load = load_color if frames.color_camera else load_color_for_depth
+    return [load(f, size) for f in keyframes.frames]
+
+
+def vertex_colors(keyframes: Capture, frames: DepthFrames, vertices: np.ndarray, images=None):
+    """Per-vertex CIELAB colour and the number of keyframes that saw each vertex
+    (core/planes/appearance.py), for the colour split of planes."""
+    from .planes.appearance import vertex_colors as project_colors
+
+    images = keyframe_images(keyframes, frames) if images is None else images
+    return project_colors(vertices, frames, images)
 
 
 def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray,

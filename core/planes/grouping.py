@@ -561,7 +561,7 @@ def relabel_compact(labels) -> np.ndarray:
 def group_planes(points, normals, edges, method: str = "geometry", embeddings=None,
                  params: GroupingParams | None = None,
                  progress: ProgressCallback | None = None, device=None,
-                 views=None, join=None) -> np.ndarray:
+                 views=None, join=None, colors=None, color_split=None) -> np.ndarray:
     """Group mesh vertices into planes: labels (V,) int64, 0..P-1 by size (largest first), -1 none.
 
     ``points`` (V,3), ``normals`` (V,3) unit vertex normals, ``edges`` (E,2) mesh edges, and for
@@ -573,7 +573,11 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     :class:`~core.planes.occlusion.JoinParams`), coplanar parts whose gap no keyframe saw empty
     are joined right after the components split (core/planes/occlusion.py). With
     ``params.refit_rounds`` > 0 all vertices are then relabelled together, by ICM on a data cost
-    plus a smoothness term over mesh edges (core/planes/refit.py).
+    plus a smoothness term over mesh edges (core/planes/refit.py). With per-vertex ``colors``
+    (a ``(lab (V,3), views_count (V,))`` pair from :func:`~core.planes.appearance.vertex_colors`)
+    and ``color_split`` (a :class:`~core.planes.appearance.ColorParams`), touching coplanar planes
+    of one colour are joined and regions of a plane whose colour sets them apart get planes of
+    their own, after the small planes are dropped (core/planes/appearance.py).
     """
     params = params or GroupingParams()
     if method not in METHODS:
@@ -617,6 +621,11 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
         report(0.94, "propagating labels")
         labels = propagate_labels(labels, edges, nrm, params.propagation_rounds)
     labels = drop_small_planes(labels, params.min_plane_vertices)
+    if colors is not None and color_split is not None:
+        from .appearance import apply_colors
+
+        report(0.97, "joining and splitting planes by colour")
+        labels = apply_colors(labels, pts, nrm, _edges(edges), colors[0], colors[1], color_split)
     labels = relabel_compact(labels)
     report(1.0, f"{_plane_count(labels)} planes")
     return labels

@@ -6,10 +6,11 @@ A change to plane grouping (core/planes) needs no new TSDF or MLP to be measured
 folder's ``mesh.ply`` keeps the fused mesh with normals (and, for AirPlanes, the MLP's
 embeddings), so this runs the pipeline's grouping and planarize steps on it with this checkout's
 code and defaults (only ``method`` is taken from the result's report.json), with the keyframe
-depths the run fused (for the occlusion join), writes the new ``planar_mesh.ply`` under
-``--results`` and scores it with lab/evaluate. Before and after come from one mesh, so the
-comparison is free of the MLP's and the machine's noise. Prints and writes the benchmark's table
-(lab/benchmark/cli.py) with the per-kind IoU; ``seconds`` are the regrouping's own.
+depths the run fused (for the occlusion join) and their colour (for the colour split), writes
+the new ``planar_mesh.ply`` under ``--results`` and scores it with lab/evaluate. Before and
+after come from one mesh, so the comparison is free of the MLP's and the machine's noise. Prints
+and writes the benchmark's table (lab/benchmark/cli.py) with the per-kind IoU; ``seconds`` are
+the regrouping's own.
 """
 
 from __future__ import annotations
@@ -25,19 +26,20 @@ from .cli import format_tables, summarise
 from .methods import resolve
 
 
-def regroup_result(result: Path, scene: Path, out: Path) -> float:
-    """Group ``result``'s mesh.ply as the pipeline would now, write ``out/planar_mesh.ply``;
-    return the seconds grouping and planarize took."""
+def regroup_result(result: Path, scene: Path, out: Path, overrides: dict | None = None) -> float:
+    """Group ``result``'s mesh.ply as the pipeline would now (with config ``overrides``), write
+    ``out/planar_mesh.ply``; return the seconds grouping and planarize took."""
     from core.config import ReconstructionConfig
     from core.depth.keyframes import load_keyframe_depth
     from core.fusion.meshing import mesh_edges
+    from core.pipeline import vertex_colors
     from core.planes.grouping import group_planes
     from core.planes.planarize import planarize
     from core.readers import read_capture
     from core.results.ply import read_ply, write_ply
 
     report = json.loads((result / "report.json").read_text(encoding="utf-8"))
-    config = ReconstructionConfig(method=report["config"]["method"])
+    config = ReconstructionConfig(method=report["config"]["method"], **(overrides or {}))
     v, f, a = read_ply(result / "mesh.ply")
     normals = np.stack([a["nx"], a["ny"], a["nz"]], 1)
     emb_keys = sorted((k for k in a if k.startswith("emb_")), key=lambda k: int(k[4:]))
@@ -46,10 +48,13 @@ def regroup_result(result: Path, scene: Path, out: Path) -> float:
     index = {fr.name: i for i, fr in enumerate(capture.frames)}
     keep = [index[n] for n in report["keyframes"]]
     views = load_keyframe_depth(capture, keep, config)
+    split = config.color_split_params()
     t0 = time.perf_counter()
+    colors = None if split is None else vertex_colors(capture.subset(keep), views, v)
     labels = group_planes(v, normals, mesh_edges(f),
                           method="geometry" if emb is None else "embedding", embeddings=emb,
-                          params=config.grouping_params(), views=views, join=config.join_params())
+                          params=config.grouping_params(), views=views, join=config.join_params(),
+                          colors=colors, color_split=split)
     planar = planarize(v, f, normals, labels)
     seconds = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
@@ -58,14 +63,14 @@ def regroup_result(result: Path, scene: Path, out: Path) -> float:
     return seconds
 
 
-def regroup_folder(result: Path, capture: Path, out: Path) -> int:
+def regroup_folder(result: Path, capture: Path, out: Path, overrides: dict | None = None) -> int:
     """A result folder ``out`` from ``result`` regrouped as :func:`regroup_result` does, for a
     capture without ground truth (RedKitchen): planar_mesh.ply, planes.json with the worker's
     colours by plane id, report.json copied. Returns the number of planes."""
     from core.planes.colors import plane_colors
     from core.results.ply import read_ply
 
-    regroup_result(result, capture, out)
+    regroup_result(result, capture, out, overrides)
     _, _, a = read_ply(out / "planar_mesh.ply")
     n = int(a["plane_id"].max()) + 1 if len(a["plane_id"]) else 0
     colors = plane_colors(n)
@@ -75,7 +80,28 @@ def regroup_folder(result: Path, capture: Path, out: Path) -> int:
     return n
 
 
-def rescore_row(row: dict, results: Path, points: int, seed: int) -> dict:
+def parse_overrides(items: list[str]) -> dict:
+    """``NAME=VALUE`` pairs as config overrides; VALUE is read as JSON (numbers, true/false),
+    else kept as a string. An unknown NAME fails here, naming it."""
+    from core.config import ReconstructionConfig
+
+    known = set(ReconstructionConfig.__dataclass_fields__)
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in known:
+            raise SystemExit(f"--set {item!r}: expected NAME=VALUE with a ReconstructionConfig "
+                             "field as NAME")
+        try:
+            out[name] = json.loads(value)
+        except json.JSONDecodeError:
+            out[name] = value
+    return out
+
+
+def rescore_row(row: dict, results: Path, points: int, seed: int,
+                overrides: dict | None = None) -> dict:
     from ..evaluate import evaluate_scene
 
     out = results / row["split"] / row["method"] / Path(row["scene_dir"]).name
@@ -83,7 +109,8 @@ def rescore_row(row: dict, results: Path, points: int, seed: int) -> dict:
                                "scene_dir")}
     new.update(result_dir=str(out), regrouped_from=row["result_dir"], ok=False, error=None)
     try:
-        seconds = regroup_result(Path(row["result_dir"]), Path(row["scene_dir"]), out)
+        seconds = regroup_result(Path(row["result_dir"]), Path(row["scene_dir"]), out,
+                                 overrides)
         result = evaluate_scene(out, row["scene_dir"], n_points=points, seed=seed)
     except Exception as exc:  # noqa: BLE001 - one failed row, not the run
         new["error"] = f"{type(exc).__name__}: {exc}"
@@ -106,9 +133,13 @@ def main(argv: list[str] | None = None) -> int:
                    default=None,
                    help="instead of a run: regroup one result folder of CAPTURE into the folder "
                         "OUT (captures without ground truth, e.g. for lab.evaluate.overlay)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a config field for the regrouping, e.g. color_split_geometry=true "
+                        "(repeatable)")
     args = p.parse_args(argv)
+    overrides = parse_overrides(args.set)
     if args.folder:
-        n = regroup_folder(*args.folder)
+        n = regroup_folder(*args.folder, overrides)
         print(f"{n} planes -> {args.folder[2]}")
         return 0
     if args.run is None or args.out is None:
@@ -122,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     for row in run["rows"]:
         if not row.get("ok") or (seeds and row["seed"] not in seeds):
             continue
-        new = rescore_row(row, results, points, seed)
+        new = rescore_row(row, results, points, seed, overrides)
         status = (f"VOI {row['segmentation']['voi']:.3f} -> {new['segmentation']['voi']:.3f}"
                   if new["ok"] else f"failed: {new['error']}")
         print(f"{row['scene']} {row['method']}: {status}", flush=True)

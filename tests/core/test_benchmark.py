@@ -222,3 +222,19 @@ def test_rescore_reproduces_the_workers_grouping_and_reports_a_broken_row(tmp_pa
     n = len(json.loads((Path(rows[0]["result_dir"]) / "planes.json").read_text())["planes"])
     assert len(planes) == n and all(len(p["color"]) == 3 for p in planes)
     assert (folder / "report.json").is_file() and (folder / "planar_mesh.ply").is_file()
+
+
+def test_rescore_set_reads_config_fields_and_refuses_unknown_names():
+    """``rescore --set NAME=VALUE`` gives typed config overrides (the colour split for
+    geometry-only, as the #22 rows were made); a name that is no config field stops the run."""
+    from lab.benchmark.rescore import parse_overrides
+
+    got = parse_overrides(["color_split_geometry=true", "color-split-delta=12", "cues=oracle"])
+    assert got == {"color_split_geometry": True, "color_split_delta": 12, "cues": "oracle"}
+    from core.config import ReconstructionConfig
+
+    assert ReconstructionConfig(method="geometry", **got).color_split_params() is not None
+    assert ReconstructionConfig(method="geometry").color_split_params() is None
+    assert ReconstructionConfig(method="airplanes").color_split_params() is not None
+    with pytest.raises(SystemExit, match="no_such_field"):
+        parse_overrides(["no_such_field=1"])

@@ -1,0 +1,301 @@
+"""Split a plane where its colour sets a region apart, join touching parts of one colour
+(docs/METHOD.md, Grouping, *Planes by colour*).
+
+A poster, a whiteboard, a door panel or a rug lies in (or within a voxel of) the plane of the
+wall or floor it is on, so neither the plane test nor, often, the MLP's embeddings set it apart;
+its colour does. :func:`vertex_colors` gives every mesh vertex the mean colour of the keyframe
+pixels it projects to where the keyframe's depth agrees (nothing in front of it), in CIELAB.
+:func:`split_by_color` then, per large plane:
+
+- smooths the colours over the plane's own mesh edges (a few rounds), so thin texture (grout,
+  wood grain, narrow stripes) fades while a region of a few decimetres keeps its colour;
+- takes the plane's dominant colour as the median of its vertices and marks the vertices whose
+  colour is farther than ``delta`` from it (lightness weighted by ``lightness_weight``: shading and
+  soft shadows change lightness far more than hue);
+- closes the marked set over mesh edges (one ring grown, one shrunk), so a poster with parts near
+  the wall's colour stays one region, and takes its connected components;
+- makes a component a plane of its own when it has at least ``min_vertices`` vertices seen by
+  ``min_views`` keyframes, is at least ``min_width`` across (from its in-plane spread: a stripe
+  or a shadow line is not), and holds under ``max_share`` of the plane (the rest stays the
+  plane).
+
+Before the split, :func:`join_by_color` joins planes that touch (over mesh edges, or through one
+unlabelled vertex), are coplanar and have one median colour: a floor that RANSAC and the
+components split cut into touching parts whose embeddings differ. A rug or a door keeps its own
+plane, its colour differs.
+
+Grouping runs it after the small planes are dropped, for the AirPlanes methods by default
+(``ReconstructionConfig.color_split_delta``, ``color_split_geometry``); vectorised numpy / scipy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+
+@dataclass
+class ColorSplitParams:
+    """Colour split of planes (defaults chosen on ``val2``, docs/METHOD.md)."""
+
+    delta: float = 18.0            # CIELAB distance (lightness weighted) from the plane's colour
+    lightness_weight: float = 0.5  # weight of the lightness difference in that distance
+    smooth_rounds: int = 2         # neighbour-averaging rounds over the plane's mesh edges
+    trim_rings: int = 2            # outer rings of a region given back by their own colour
+    min_vertices: int = 40         # smaller regions stay in their plane
+    min_width: float = 0.1         # m: a region narrower than this (its in-plane spread) stays
+    max_share: float = 0.5         # a region must hold less than this share of its plane
+    min_plane_vertices: int = 200  # smaller planes are not split
+    min_views: int = 2             # a vertex's colour counts when this many keyframes saw it
+
+
+@dataclass
+class ColorJoinParams:
+    """Joining touching coplanar planes of one colour (defaults chosen on ``val2``)."""
+
+    delta: float = 8.0          # CIELAB distance (lightness weighted) between the median colours
+    lightness_weight: float = 0.5
+    normal_dot: float = 0.95    # signed dot of the two planes' normals
+    offset: float = 0.03        # m: each plane's centre to the other's plane
+    min_edges: int = 3          # mesh edges between the two planes for them to touch
+    via_unlabelled: bool = True  # ... or paths of two edges through an unlabelled vertex
+    min_views: int = 2          # a vertex's colour counts when this many keyframes saw it
+
+
+@dataclass
+class ColorParams:
+    """The colour step of grouping: the join (None: off), then the split (None: off)."""
+
+    split: ColorSplitParams | None = None
+    join: ColorJoinParams | None = None
+
+
+def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count: np.ndarray,
+                 params: ColorParams) -> np.ndarray:
+    """:func:`join_by_color` then :func:`split_by_color` as ``params`` asks."""
+    if params.join is not None:
+        labels = join_by_color(labels, points, normals, edges, colors, views_count, params.join)
+    if params.split is not None:
+        labels = split_by_color(labels, points, edges, colors, views_count, params.split)
+    return labels
+
+
+def vertex_colors(points: np.ndarray, views, images, margin: float = 0.05
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per vertex (V,3) CIELAB colour (float32, L 0..100), the mean of the pixels of ``images``
+    ((K,H,W,3) uint8 or float 0..1 RGB, in the pixels of ``views``' depth maps) it projects to in
+    the keyframes whose depth there is within ``margin`` (plus 2% of the depth) of it; and (V,)
+    how many keyframes saw it (0: colour is 0)."""
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    depths = np.asarray(views.depths)
+    acc = np.zeros((len(pts), 3), np.float64)
+    count = np.zeros(len(pts), np.int64)
+    _, h, w = depths.shape
+    for img, depth, K, pose in zip(images, depths, np.asarray(views.Ks), np.asarray(views.poses)):
+        img = np.asarray(img)
+        if img.shape[:2] != (h, w):
+            raise ValueError(f"colour image {img.shape[:2]} does not match depth {(h, w)}")
+        rgb = img.astype(np.float32) * np.float32(1 / 255 if img.dtype == np.uint8 else 1)
+        lab = cv2.cvtColor(np.ascontiguousarray(rgb[..., :3]), cv2.COLOR_RGB2LAB)
+        cam = (pts - pose[:3, 3]) @ pose[:3, :3]
+        z = cam[:, 2]
+        front = z > 1e-3
+        zs = np.where(front, z, 1.0)
+        u = np.round(K[0, 0] * cam[:, 0] / zs + K[0, 2]).astype(np.int64)
+        v = np.round(K[1, 1] * cam[:, 1] / zs + K[1, 2]).astype(np.int64)
+        inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        idx = np.flatnonzero(inside)
+        d = depth[v[idx], u[idx]]
+        ok = (d > 0) & (np.abs(d - z[idx]) < margin + 0.02 * z[idx])
+        idx = idx[ok]
+        acc[idx] += lab[v[idx], u[idx]]
+        count[idx] += 1
+    out = np.zeros((len(pts), 3), np.float32)
+    seen = count > 0
+    out[seen] = acc[seen] / count[seen, None]
+    return out, count
+
+
+def _smooth(colors: np.ndarray, idx: np.ndarray, src: np.ndarray, dst: np.ndarray,
+            seen: np.ndarray, rounds: int) -> np.ndarray:
+    """Colours of ``idx`` averaged with their seen neighbours (edges src -> dst among idx)."""
+    c = colors.copy()
+    w = seen.astype(np.float64)
+    for _ in range(int(rounds)):
+        acc = c[idx] * w[idx, None]
+        wsum = w[idx].copy()
+        local = np.full(len(colors), -1, np.int64)
+        local[idx] = np.arange(len(idx))
+        ls = local[dst]
+        np.add.at(acc, ls, c[src] * w[src, None])
+        np.add.at(wsum, ls, w[src])
+        good = wsum > 0
+        c[idx[good]] = (acc[good] / wsum[good, None]).astype(c.dtype)
+    return c
+
+
+def _grow(mask: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    out = mask.copy()
+    out[dst[mask[src]]] = True
+    return out
+
+
+def _shrink(mask: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    out = mask.copy()
+    out[dst[~mask[src]]] = False
+    return out
+
+
+def _trim(verts: np.ndarray, region: np.ndarray, colors: np.ndarray, ref: np.ndarray,
+          weight: np.ndarray, src: np.ndarray, dst: np.ndarray, rings: int) -> np.ndarray:
+    """``verts`` less the vertices of its outer ``rings`` whose own (unsmoothed) colour is nearer
+    the plane's colour ``ref`` than the region's median: smoothing spreads a region's colour a
+    ring or two onto the plane around it."""
+    inside = np.zeros(len(region), dtype=bool)
+    inside[verts] = True
+    med = np.median(colors[verts], axis=0)
+    for _ in range(int(rings)):
+        edge = np.zeros(len(region), dtype=bool)
+        edge[src[inside[src] & ~inside[dst]]] = True  # region vertices next to the plane's rest
+        cand = np.flatnonzero(edge)
+        if len(cand) == 0:
+            break
+        c = colors[cand]
+        back = (np.linalg.norm((c - ref) * weight, axis=1)
+                < np.linalg.norm((c - med) * weight, axis=1))
+        inside[cand[back]] = False
+    return np.flatnonzero(inside)
+
+
+def _width(pts: np.ndarray) -> float:
+    """The in-plane extent across a region's narrow direction (a uniform strip of width w has
+    standard deviation w / sqrt(12) across it)."""
+    c = pts - pts.mean(0)
+    ev = np.linalg.eigvalsh(c.T @ c / len(pts))
+    return float(np.sqrt(12.0 * max(ev[1], 0.0)))  # ev[0] ~ 0: the plane's normal direction
+
+
+def split_by_color(labels, points, edges, colors: np.ndarray, views_count: np.ndarray,
+                   params: ColorSplitParams | None = None) -> np.ndarray:
+    """Labels (V,) where every region of a plane whose colour sets it apart (module notes) has
+    an id of its own (new ids after the existing ones); -1 stays."""
+    p = params or ColorSplitParams()
+    labels = np.asarray(labels, np.int64).copy()
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    e = np.asarray(edges, np.int64).reshape(-1, 2)
+    num = len(labels)
+    if num == 0 or len(e) == 0 or not (labels >= 0).any():
+        return labels
+    seen = np.asarray(views_count) >= p.min_views
+    la, lb = labels[e[:, 0]], labels[e[:, 1]]
+    same = (la >= 0) & (la == lb)
+    src = np.concatenate([e[same, 0], e[same, 1]])
+    dst = np.concatenate([e[same, 1], e[same, 0]])
+    weight = np.array([p.lightness_weight, 1.0, 1.0], np.float32)
+    counts = np.bincount(labels[labels >= 0])
+    next_id = len(counts)
+    order = np.argsort(labels[src], kind="stable")
+    src, dst = src[order], dst[order]
+    bounds = np.searchsorted(labels[src], np.arange(len(counts) + 1))
+    for plane in np.flatnonzero(counts >= p.min_plane_vertices):
+        s, d = src[bounds[plane]:bounds[plane + 1]], dst[bounds[plane]:bounds[plane + 1]]
+        idx = np.flatnonzero(labels == plane)
+        good = idx[seen[idx]]
+        if len(good) < p.min_plane_vertices:
+            continue
+        c = _smooth(colors, idx, s, d, seen, p.smooth_rounds)
+        ref = np.median(c[good], axis=0)
+        far = np.zeros(num, dtype=bool)
+        far[good] = np.linalg.norm((c[good] - ref) * weight, axis=1) > p.delta
+        if far.sum() < p.min_vertices:
+            continue
+        member = np.zeros(num, dtype=bool)
+        member[idx] = True
+        region = _shrink(_grow(far, s, d), s, d) & member
+        keep = region[s] & region[d]
+        graph = coo_matrix((np.ones(int(keep.sum()), np.int8), (s[keep], d[keep])),
+                           shape=(num, num))
+        _, comp = connected_components(graph, directed=False)
+        rid = np.flatnonzero(region)
+        comps, inv, sizes = np.unique(comp[rid], return_inverse=True, return_counts=True)
+        for k in np.flatnonzero(sizes >= p.min_vertices):
+            verts = rid[inv == k]
+            if (seen[verts].sum() < p.min_vertices or len(verts) >= p.max_share * len(idx)
+                    or _width(pts[verts]) < p.min_width):
+                continue
+            verts = _trim(verts, region, colors, ref, weight, s, d, p.trim_rings)
+            if len(verts) < p.min_vertices:
+                continue
+            labels[verts] = next_id
+            next_id += 1
+    return labels
+
+
+def touching_pairs(labels: np.ndarray, edges: np.ndarray, num: int, min_edges: int,
+                   via_unlabelled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Plane pairs (a < b) joined by at least ``min_edges`` mesh edges, or (``via_unlabelled``)
+    by as many paths of two edges through an unlabelled vertex (a band the refit left out)."""
+    la, lb = labels[edges[:, 0]], labels[edges[:, 1]]
+    cross = (la >= 0) & (lb >= 0) & (la != lb)
+    a, b = np.minimum(la[cross], lb[cross]), np.maximum(la[cross], lb[cross])
+    pairs = coo_matrix((np.ones(len(a)), (a, b)), shape=(num, num)).tocsr()
+    if via_unlabelled:
+        n = len(labels)
+        u = np.concatenate([edges[:, 0], edges[:, 1]])
+        w = np.concatenate([edges[:, 1], edges[:, 0]])
+        k = (labels[u] < 0) & (labels[w] >= 0)
+        m = coo_matrix((np.ones(int(k.sum())), (u[k], labels[w[k]])), shape=(n, num)).tocsr()
+        m.data[:] = 1.0  # one path per unlabelled vertex and plane
+        two = (m.T @ m).tocoo()
+        up = two.row < two.col
+        pairs = pairs + coo_matrix((two.data[up], (two.row[up], two.col[up])),
+                                   shape=(num, num)).tocsr()
+    pairs = pairs.tocoo()
+    ok = pairs.data >= min_edges
+    return pairs.row[ok].astype(np.int64), pairs.col[ok].astype(np.int64)
+
+
+def join_by_color(labels, points, normals, edges, colors: np.ndarray, views_count: np.ndarray,
+                  params: ColorJoinParams | None = None) -> np.ndarray:
+    """Labels (V,) where planes that touch (share ``min_edges`` mesh edges), are coplanar and
+    have one median colour get one id (transitively; the lowest); -1 stays. A floor that the
+    RANSAC cut into touching parts is one surface of one colour; a rug on it, or a door in its
+    wall, is not."""
+    from .planarize import fit_planes, group_median
+
+    p = params or ColorJoinParams()
+    labels = np.asarray(labels, np.int64).copy()
+    if not (labels >= 0).any():
+        return labels
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    e = np.asarray(edges, np.int64).reshape(-1, 2)
+    num = int(labels.max()) + 1
+    a, b = touching_pairs(labels, e, num, p.min_edges, p.via_unlabelled)
+    if len(a) == 0:
+        return labels
+    plane_n, offsets = fit_planes(pts, normals, labels, num)
+    sel = labels >= 0
+    counts = np.bincount(labels[sel], minlength=num)
+    centres = np.stack([np.bincount(labels[sel], weights=pts[sel, k], minlength=num)
+                        for k in range(3)], axis=1) / np.maximum(counts, 1)[:, None]
+    seen = sel & (np.asarray(views_count) >= p.min_views)
+    med = group_median(colors[seen], labels[seen], num)
+    has = np.bincount(labels[seen], minlength=num) > 0
+    weight = np.array([p.lightness_weight, 1.0, 1.0])
+    ok = ((np.einsum("ij,ij->i", plane_n[a], plane_n[b]) > p.normal_dot)
+          & (np.abs(np.einsum("ij,ij->i", centres[a], plane_n[b]) + offsets[b]) < p.offset)
+          & (np.abs(np.einsum("ij,ij->i", centres[b], plane_n[a]) + offsets[a]) < p.offset)
+          & has[a] & has[b]
+          & (np.linalg.norm((med[a] - med[b]) * weight, axis=1) < p.delta))
+    if not ok.any():
+        return labels
+    graph = coo_matrix((np.ones(int(ok.sum()), np.int8), (a[ok], b[ok])), shape=(num, num))
+    _, comp = connected_components(graph, directed=False)
+    lowest = np.full(comp.max() + 1, num, np.int64)
+    np.minimum.at(lowest, comp, np.arange(num))
+    labels[sel] = lowest[comp[labels[sel]]]
+    return labels
