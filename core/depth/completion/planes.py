@@ -50,15 +50,30 @@ def _refit(seg: np.ndarray, u, v, iz, inlier: np.ndarray, n_seg: int):
     return _solve3(AtA, Atb)
 
 
-def _per_segment_sample(seg: np.ndarray, n_seg: int, cap: int, rng) -> tuple:
+def _per_segment_sample(seg: np.ndarray, n_seg: int, cap: int, rng) -> np.ndarray:
     """Indices of at most ``cap`` random points of each segment (all of a smaller one), grouped
-    by segment, and each one's slot (0, 1, ...) within its segment."""
+    by segment in increasing order."""
     order = np.lexsort((rng.random(len(seg)), seg))
     count = np.bincount(seg, minlength=n_seg)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
     rank = np.arange(len(seg)) - start[seg[order]]
-    keep = rank < cap
-    return order[keep], rank[keep]
+    return order[rank < cap]
+
+
+def _inlier_counts(hyp: np.ndarray, ok: np.ndarray, seg: np.ndarray, u, v, z,
+                   tol: float) -> np.ndarray:
+    """(S, T) number of the points (``seg`` sorted, ``u``, ``v``, depth ``z`` > 0) of each
+    segment within ``tol`` of each of its T hypotheses ``hyp`` (S, T, 3) (0 where not ``ok``):
+    |1 - z (a u + b v + c)| < tol z (a u + b v + c), as bounds on a u + b v + c per point."""
+    lo, hi = 1.0 / (1.0 + tol), (1.0 / (1.0 - tol) if tol < 1 else np.inf)
+    h = np.ascontiguousarray(hyp.transpose(2, 0, 1))  # (3, S, T)
+    inv = h[0][seg] * u[:, None] + h[1][seg] * v[:, None] + h[2][seg]  # (n, T)
+    good = (inv > (lo / z)[:, None]) & (inv < (hi / z)[:, None])
+    out = np.zeros(hyp.shape[:2], np.int64)
+    if len(seg):
+        present, first = np.unique(seg, return_index=True)
+        out[present] = np.add.reduceat(good, first, axis=0, dtype=np.int64)
+    return np.where(ok, out, 0)
 
 
 def _ransac_round(seg, u, v, z, n_seg: int, p: CompletionParams, rng) -> tuple:
@@ -71,17 +86,8 @@ def _ransac_round(seg, u, v, z, n_seg: int, p: CompletionParams, rng) -> tuple:
     pick = order[np.minimum(start[:, None, None] + offset, len(seg) - 1)]  # (S, T, 3) points
     A = np.stack([u[pick], v[pick], np.ones(pick.shape)], -1)  # (S, T, 3, 3)
     hyp, ok = _solve3(A, 1.0 / z[pick])
-    sub, slot = _per_segment_sample(seg, n_seg, p.score_points, rng)
-    # The scoring points in one (S, slots) table per segment (padding: z = 0, never an inlier),
-    # so each segment's hypotheses meet its points in one batched product.
-    width = int(slot.max()) + 1 if len(slot) else 1
-    x = np.zeros((n_seg, width, 3))
-    s_z = np.zeros((n_seg, width))
-    x[seg[sub], slot] = np.stack([u[sub], v[sub], np.ones(len(sub))], 1)
-    s_z[seg[sub], slot] = z[sub]
-    pz = np.matmul(x, hyp.transpose(0, 2, 1)) * s_z[..., None]  # (S, slots, T)
-    good = (np.abs(1.0 - pz) < p.inlier_rel_depth * np.maximum(pz, 1e-6)) & ok[:, None, :]
-    scores = good.sum(1)  # (S, T) inliers among the scoring points
+    sub = _per_segment_sample(seg, n_seg, p.score_points, rng)
+    scores = _inlier_counts(hyp, ok, seg[sub], u[sub], v[sub], z[sub], p.inlier_rel_depth)
     best = scores.argmax(1)
     coeffs = hyp[np.arange(n_seg), best]
     inlier = rel_error(coeffs[seg], u, v, z) < p.inlier_rel_depth
