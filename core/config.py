@@ -165,6 +165,14 @@ class ReconstructionConfig:
     weight_cap: float = option(100.0, "TSDF running-average weight cap (older depth fades "
                                       "after this many observations)", group="fusion",
                                min=1.0, max=1e6)
+    stereo_completed_weight: float = option(
+        0.5, "TSDF weight of a completed pixel against a stereo pixel's 1, on stereo depth "
+             "(--depth mvs; sensor depth weighs every pixel 1)", group="fusion", min=0.0,
+        max=100.0)
+    stereo_smoothing: float = option(
+        0.7, "on stereo depth: smooth the fused TSDF by a Gaussian of this many voxels before "
+             "meshing (weighted by the fusion weights; 0: off)", group="fusion", min=0.0,
+        max=5.0)
     planar_threshold: float | None = option(
         None, "AirPlanes methods: voxels whose fused planar probability is below this are left "
               "out of the mesh (0 keeps everything)", group="fusion", min=0.0, max=1.0,

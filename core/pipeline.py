@@ -68,7 +68,8 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
                       progress)
 
         progress.stage("mesh", "extracting the mesh")
-        mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config))
+        mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config),
+                            **mesh_smoothing(config, frames))
         del volume
 
         embeddings = None
@@ -130,6 +131,14 @@ def fusion_channels(frames: DepthFrames, cues, provider, config: ReconstructionC
                                     channels=channels, lazy=True)
 
 
+def mesh_smoothing(config: ReconstructionConfig, frames: DepthFrames) -> dict:
+    """extract_mesh's smoothing arguments: the stereo ones on stereo depth (docs/METHOD.md,
+    Fusion), none on sensor depth."""
+    if frames.source is None:
+        return {}
+    return {"smoothing": config.stereo_smoothing}
+
+
 def planar_keep_mask(volume, config: ReconstructionConfig):
     """Voxels whose fused planar probability (feature channel 0) reaches the threshold
     (docs/METHOD.md, Fusion), for the AirPlanes methods; None keeps every voxel."""
@@ -142,8 +151,15 @@ def planar_keep_mask(volume, config: ReconstructionConfig):
 def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, features, progress):
     from .fusion.tsdf import fuse_tsdf
 
+    weights = None
+    if frames.source is not None and config.stereo_completed_weight != 1.0:
+        from .depth.completion.params import COMPLETED
+
+        weights = [np.where(s == COMPLETED, np.float32(config.stereo_completed_weight),
+                            np.float32(1.0)) for s in frames.source]
     return fuse_tsdf(frames.depths, frames.Ks, frames.poses, config.tsdf_params(),
-                     features=features, device=device, progress=progress.update)
+                     features=features, device=device, progress=progress.update,
+                     weights=weights)
 
 
 def keyframe_cues(keyframes: Capture, frames: DepthFrames, config: ReconstructionConfig,

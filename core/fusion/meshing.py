@@ -86,16 +86,22 @@ def _to_numpy(x) -> np.ndarray:
     return np.asarray(x)
 
 
-def extract_mesh(volume, keep_mask=None, min_weight: float = 0.0) -> Mesh:
+def extract_mesh(volume, keep_mask=None, min_weight: float = 0.0,
+                 smoothing: float = 0.0) -> Mesh:
     """Triangle mesh of the zero level set of ``volume`` (a :class:`core.fusion.tsdf.TSDFVolume`).
 
     ``keep_mask`` (X, Y, Z) bool: voxels allowed in the mesh (e.g. planar probability >= 0.25);
     removed voxels are treated as unobserved. A voxel is observed when its weight exceeds
-    ``min_weight``. Raises EmptyResultError when there is no surface.
+    ``min_weight``. ``smoothing`` > 0: the TSDF is first smoothed by a Gaussian of that many
+    voxels (standard deviation), weighted by the fusion weights so that only observed voxels
+    contribute (:func:`smooth_tsdf`; for rough stereo surfaces). Raises EmptyResultError when
+    there is no surface.
     """
     tsdf = _to_numpy(volume.tsdf).astype(np.float32, copy=False)
     weight = _to_numpy(volume.weight)
     observed = weight > min_weight
+    if smoothing > 0:
+        tsdf = smooth_tsdf(tsdf, np.where(observed, weight, 0).astype(np.float32), smoothing)
     del weight
     if keep_mask is not None:
         keep_mask = _to_numpy(keep_mask).astype(bool, copy=False)
@@ -180,6 +186,22 @@ def extract_mesh(volume, keep_mask=None, min_weight: float = 0.0) -> Mesh:
     faces = faces.astype(np.int32)
     return Mesh(vertices=world, faces=faces, normals=normals, edges=mesh_edges(faces),
                 features=features)
+
+
+def smooth_tsdf(tsdf: np.ndarray, weight: np.ndarray, sigma: float) -> np.ndarray:
+    """``tsdf`` (X, Y, Z) smoothed by a Gaussian of ``sigma`` voxels, each voxel's value the
+    ``weight``-weighted average of its neighbours' (normalised convolution: unobserved voxels,
+    weight 0, do not pull their neighbours toward +1); unobserved voxels keep their value."""
+    from scipy.ndimage import gaussian_filter
+
+    t = np.asarray(tsdf, dtype=np.float32)
+    w = np.asarray(weight, dtype=np.float32)
+    num = gaussian_filter(t * w, sigma, mode="constant", truncate=2.0)
+    den = gaussian_filter(w, sigma, mode="constant", truncate=2.0)
+    out = t.copy()
+    ok = (w > 0) & (den > 1e-6)
+    out[ok] = num[ok] / den[ok]
+    return out
 
 
 def _cube_all(a: np.ndarray) -> np.ndarray:

@@ -3,9 +3,10 @@
 Standard projective TSDF (Curless & Levoy; KinectFusion): for a voxel centre at camera-frame
 depth ``z`` that projects to pixel ``(u, v)`` (nearest pixel) of depth ``D``,
 ``sdf = D(u, v) - z``; the observation counts when ``D > 0``, ``D <= max_depth`` and
-``sdf > -trunc``, and is ``clamp(sdf / trunc, -1, 1)``. Each observation has weight 1 and is
-folded into a running average; the weight saturates at ``weight_cap`` (the average then keeps
-moving with weight ``1 / (cap + 1)`` per new observation). Feature channels (planar
+``sdf > -trunc``, and is ``clamp(sdf / trunc, -1, 1)``. Each observation has weight 1 (or its
+pixel's weight, when per-pixel weights are given) and is folded into a running average; the
+weight saturates at ``weight_cap`` (the average then keeps moving with weight ``1 / (cap + 1)``
+per new observation). Feature channels (planar
 probability, embeddings) are averaged with the same weights. Voxels closer than ``trunc`` to
 the camera plane are not updated by that frame (no sensor sees that close).
 
@@ -363,12 +364,14 @@ class TSDFVolume:
         buf[1:-1, 1:-1] = d
         return buf.view(-1)
 
-    def integrate(self, depth, K, pose, features=None) -> None:
+    def integrate(self, depth, K, pose, features=None, weights=None) -> None:
         """Fuse one depth image (H, W) metres (0 invalid; NaN and inf count as invalid) with
         intrinsics ``K`` (3x3, for this image) and camera-to-world ``pose`` (4x4); ``features``
         (C, H, W) are averaged into the volume's feature channels (required when the volume has
-        them). Points outside the volume's box are ignored. On the CPU this is fastest with
-        ``torch.set_num_threads(1)`` (fuse_tsdf does that for its loop; see the module notes)."""
+        them). ``weights`` (H, W), optional: each pixel's observation weight (default 1; 0 makes
+        no observation), e.g. by depth source (docs/METHOD.md, Fusion). Points outside the
+        volume's box are ignored. On the CPU this is fastest with ``torch.set_num_threads(1)``
+        (fuse_tsdf does that for its loop; see the module notes)."""
         if not hasattr(self, "_flag"):
             self._setup()
         K = np.asarray(K, dtype=np.float64)
@@ -376,7 +379,7 @@ class TSDFVolume:
         if self.n_features and features is None:
             raise ValueError("this volume has feature channels: pass features for every frame")
         with torch.inference_mode():
-            self._integrate(depth, K, pose, features)
+            self._integrate(depth, K, pose, features, weights)
         self.frames_integrated += 1
 
     def _blocks(self, dflat, h, w, K, R, t) -> torch.Tensor:
@@ -466,7 +469,7 @@ class TSDFVolume:
             self._combine[span] = m.to(self.device)
         return self._combine[span]
 
-    def _integrate(self, depth, K, pose, features) -> None:
+    def _integrate(self, depth, K, pose, features, weights=None) -> None:
         dev = self.device
         d = torch.as_tensor(depth, dtype=torch.float32, device=dev)
         if d.ndim != 2:
@@ -537,6 +540,14 @@ class TSDFVolume:
         if near:
             m = torch.minimum(m, z - self.trunc)
         wgt = torch.sign(m).clamp_(min=0)
+        if weights is not None:
+            pw = torch.as_tensor(weights, dtype=torch.float32, device=dev)
+            if pw.shape != (h, w):
+                raise ValueError(f"weights must be ({h}, {w}), got {tuple(pw.shape)}")
+            # Border pixels (outside the image) read 0, as the depth's border does.
+            wpad = torch.zeros((h + 2, w + 2), dtype=torch.float32, device=dev)
+            wpad[1:-1, 1:-1] = pw.clamp(min=0).nan_to_num(0.0, 0.0, 0.0)
+            wgt.mul_(wpad.view(-1).index_select(0, pix.view(-1)).view_as(z))
         obs = sdf.mul_(1.0 / self.trunc).clamp_(-1.0, 1.0)
 
         # Running weighted average over whole blocks (unobserved voxels get weight 0 and keep
@@ -545,7 +556,9 @@ class TSDFVolume:
         old = self.store.index_select(0, blocks)  # (B, 2 + C, bv^3)
         t_old, w_old = old[:, 0], old[:, 1]
         w_old.add_(wgt)
-        inv = wgt.div_(w_old.clamp(min=1.0))
+        # (with weight-1 observations, w_old is 0 or >= 1 here; fractional weights need the
+        # smaller floor so that a first observation replaces the unobserved value)
+        inv = wgt.div_(w_old.clamp(min=1e-6))
         t_old.addcmul_(obs.sub_(t_old), inv)
         w_old.clamp_(max=self.weight_cap)
         if f is not None:
@@ -609,12 +622,14 @@ def _check_budget(dims, n_features: int, params: TSDFParams) -> None:
 
 
 def fuse_tsdf(depths, Ks, poses, params: TSDFParams | None = None, features=None, device=None,
-              progress: Callable[[float, str], None] | None = None) -> TSDFVolume:
+              progress: Callable[[float, str], None] | None = None,
+              weights=None) -> TSDFVolume:
     """Fuse ``depths`` (N, H, W) float32 metres (0 invalid) seen with intrinsics ``Ks`` (N, 3, 3)
     from camera-to-world ``poses`` (N, 4, 4) into a new volume bounding the observed depth.
 
     ``depths`` and ``features`` may be arrays, tensors or sequences of per-frame images.
-    ``features`` (N, C, H, W) float32 are averaged per voxel with the TSDF weights. ``device``:
+    ``features`` (N, C, H, W) float32 are averaged per voxel with the TSDF weights. ``weights``
+    (N, H, W), optional: per-pixel observation weights (:meth:`TSDFVolume.integrate`). ``device``:
     None or "auto" picks CUDA when available, else CPU. The bounds come from
     :func:`estimate_bounds` (padded by the truncation and one voxel); the memory is checked
     against ``params.memory_budget_bytes`` before anything is allocated (MemoryBudgetError, with
@@ -630,6 +645,8 @@ def fuse_tsdf(depths, Ks, poses, params: TSDFParams | None = None, features=None
         raise EmptyResultError("no depth frames to fuse")
     if len(Ks) != n or len(poses) != n:
         raise ValueError(f"{n} depth images but {len(Ks)} intrinsics and {len(poses)} poses")
+    if weights is not None and len(weights) != n:
+        raise ValueError(f"{n} depth images but {len(weights)} weight images")
     n_features = 0
     if features is not None:
         if len(features) != n or len(np.shape(features[0])) != 3:
@@ -642,7 +659,8 @@ def fuse_tsdf(depths, Ks, poses, params: TSDFParams | None = None, features=None
     with torch_threads(params.cpu_threads, volume.device):
         every = max(1, n // 50)
         for i in range(n):
-            volume.integrate(depths[i], Ks[i], poses[i], None if features is None else features[i])
+            volume.integrate(depths[i], Ks[i], poses[i], None if features is None else features[i],
+                             None if weights is None else weights[i])
             if progress is not None and ((i + 1) % every == 0 or i + 1 == n):
                 progress((i + 1) / n, f"fused {i + 1}/{n} frames")
     return volume

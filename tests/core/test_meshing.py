@@ -9,7 +9,7 @@ import torch
 from core.errors import EmptyResultError
 from core.fusion.meshing import Mesh, extract_mesh, mesh_edges
 from core.fusion.tsdf import TSDFParams, TSDFVolume, fuse_tsdf
-from tests.core.test_tsdf import FLOOR, WALL, scene
+from tests.core.test_tsdf import FLOOR, WALL, H, W, scene
 
 
 @pytest.fixture(scope="module")
@@ -179,3 +179,39 @@ def test_level_set_through_voxels_is_welded():
     # Diagonal: at a zero voxel both the +x and the +y edges put a vertex on it.
     mesh = check(((x + y - 9) / 3).clip(-1, 1).astype(np.float32), [0.5**0.5, 0.5**0.5, 0])
     assert np.allclose(mesh.vertices[:, 0] + mesh.vertices[:, 1], 9 * 0.04, atol=1e-6)
+
+
+def test_smoothing_flattens_a_rough_wall_and_keeps_a_flat_one():
+    """``smoothing`` (stereo depth, #15): a wall whose frames disagree by a few centimetres in
+    patches (as stereo and completed depth do) comes out flatter, with normals closer to the
+    wall's; a clean wall stays where it is; unobserved voxels stay unobserved."""
+    from core.fusion.meshing import smooth_tsdf
+
+    rng = np.random.default_rng(0)
+    depths, Ks, poses = scene([WALL])
+    rough = depths.copy()
+    for i in range(len(rough)):  # 16x16-pixel patches offset by up to +-4 cm per frame
+        bumps = rng.uniform(-0.04, 0.04, (H // 16, W // 16)).astype(np.float32)
+        rough[i] += np.kron(bumps, np.ones((16, 16), np.float32)) * (rough[i] > 0)
+    vol = fuse_tsdf(rough, Ks, poses, TSDFParams(), device="cpu")
+    raw, smooth = extract_mesh(vol), extract_mesh(vol, smoothing=1.0)
+
+    def spread(mesh):
+        v, n = mesh.vertices.astype(np.float64), mesh.normals.astype(np.float64)
+        mid = (np.abs(v[:, 0]) < 0.5) & (np.abs(v[:, 1]) < 0.4)
+        return np.std(plane_dist(v[mid], WALL)), np.mean(n[mid] @ WALL[0] > np.cos(np.radians(10)))
+
+    (d_raw, n_raw), (d_smooth, n_smooth) = spread(raw), spread(smooth)
+    assert d_smooth < 0.8 * d_raw, (d_raw, d_smooth)
+    assert n_smooth > n_raw + 0.05, (n_raw, n_smooth)
+
+    clean = fuse_tsdf(depths, Ks, poses, TSDFParams(), device="cpu")
+    mesh = extract_mesh(clean, smoothing=1.0)
+    v = mesh.vertices.astype(np.float64)
+    mid = (np.abs(v[:, 0]) < 0.5) & (np.abs(v[:, 1]) < 0.4)
+    assert mid.sum() > 300 and np.abs(plane_dist(v[mid], WALL)).max() < 0.005
+
+    t, w = clean.tsdf.numpy(), clean.weight.numpy()
+    s = smooth_tsdf(t, w, 1.0)
+    assert np.array_equal(s[w == 0], t[w == 0])
+    assert (s >= -1).all() and (s <= 1).all()

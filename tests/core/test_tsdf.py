@@ -295,3 +295,55 @@ def test_feature_channel_and_out_of_volume_points():
     same = (w == big_w) & (w > 0)
     assert same.sum() > 500
     assert np.abs(t[same] - big_t[same]).max() < 1e-5
+
+
+def test_pixel_weights_weigh_the_running_average():
+    """Per-pixel weights (depth source, #15): all ones change nothing; a wall seen at 2.00 m with
+    weight 3 and at 2.06 m with weight 1 fuses to their weighted mean; weight 0 pixels make no
+    observation; a fractional first weight replaces the unobserved value."""
+    near, far = (WALL[0], 2.0), (WALL[0], 2.06)
+    d_near, d_far = render([near], pose()), render([far], pose())
+    depths = np.stack([d_near, d_far])
+    Ks, poses = np.stack([K, K]), np.stack([pose(), pose()])
+    plain = fuse_tsdf(depths, Ks, poses, TSDFParams(), device="cpu")
+    ones = fuse_tsdf(depths, Ks, poses, TSDFParams(), device="cpu",
+                     weights=np.ones_like(depths))
+    assert torch.equal(plain.tsdf, ones.tsdf) and torch.equal(plain.weight, ones.weight)
+
+    weights = np.stack([np.full((H, W), 3.0, np.float32), np.ones((H, W), np.float32)])
+    vol = fuse_tsdf(depths, Ks, poses, TSDFParams(), device="cpu", weights=weights)
+    c = voxel_centers(vol)
+    t, w = vol.tsdf.numpy(), vol.weight.numpy()
+    both = (w == 4.0) & (np.abs(c[..., 0]) < 0.3) & (np.abs(c[..., 1]) < 0.3)
+    both &= np.abs(c[..., 2] - 2.03) < 0.08  # inside both frames' truncation band
+    assert both.sum() > 50
+    s_near = np.clip((2.0 - c[..., 2]) / vol.trunc, -1, 1)
+    s_far = np.clip((2.06 - c[..., 2]) / vol.trunc, -1, 1)
+    assert np.abs(t[both] - (3 * s_near + s_far)[both] / 4).max() < 1e-4
+    # The zero crossing moved to the weighted mean, 2.015 m, not the plain mean 2.03 m.
+    col = (np.abs(c[..., 0]) < 0.03) & (np.abs(c[..., 1]) < 0.03) & (w == 4.0)
+    zc, tc = c[..., 2][col], t[col]
+    order = np.argsort(zc)
+    z0 = np.interp(0.0, -tc[order], zc[order])
+    assert abs(z0 - 2.015) < 0.005, z0
+
+    # Weight 0 on the left half of the second frame: only the first frame observed there.
+    half = np.ones((2, H, W), np.float32)
+    half[1, :, : W // 2] = 0.0
+    vol = fuse_tsdf(depths, Ks, poses, TSDFParams(), device="cpu", weights=half)
+    w = vol.weight.numpy()
+    left = (c[..., 0] < -0.2) & (np.abs(c[..., 2] - 2.0) < 0.05) & (w > 0)
+    right = (c[..., 0] > 0.2) & (np.abs(c[..., 2] - 2.0) < 0.05) & (w > 0)
+    assert left.sum() > 50 and right.sum() > 50
+    assert (w[left] == 1).all() and (w[right] == 2).all()
+
+    # A first observation of weight 0.5 is the observation itself (not half-way to +1).
+    vol = fuse_tsdf(depths[:1], Ks[:1], poses[:1], TSDFParams(), device="cpu",
+                    weights=np.full((1, H, W), 0.5, np.float32))
+    obs = vol.weight.numpy() > 0
+    assert np.allclose(vol.weight.numpy()[obs], 0.5)
+    assert np.abs(vol.tsdf.numpy()[obs] - s_near[obs]).max() < 1e-4
+    with pytest.raises(ValueError, match="weight"):
+        fuse_tsdf(depths, Ks, poses, TSDFParams(), device="cpu", weights=weights[:1])
+    with pytest.raises(ValueError, match="weights"):
+        vol.integrate(depths[0], K, pose(), weights=np.ones((H, W + 1), np.float32))
