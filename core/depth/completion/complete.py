@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -110,14 +111,27 @@ def complete_depths(depths: np.ndarray, color: Callable[[int], np.ndarray], Ks: 
     segs = np.zeros(depths.shape, np.int32)
     fills = np.zeros_like(depths, dtype=np.float32)
     owner = np.full(depths.shape, -1, np.int32)
-    for i in range(R):  # one keyframe per step
-        segs[i] = colour_segments(color(i), Ks[i], p)
-        fills[i], owner[i], on_plane = plane_fills(segs[i], depths[i], Ks[i], depth_range, p,
-                                                   rng, True)
-        if p.snap_stereo:  # stereo pixels that are plane inliers take the plane's depth
-            depths[i] = np.where(on_plane > 0, on_plane, depths[i])
-        if progress is not None:
-            progress((i + 1) / (2 * R), f"planar completion {i + 1}/{R}")
+    def segment(i: int) -> np.ndarray:
+        return colour_segments(color(i), Ks[i], p)
+
+    # The next keyframe's colour segments (no random numbers: the same in any order) in a second
+    # thread while this one's planes are fitted; OpenCV, SLIC and numpy release the GIL.
+    pool = ThreadPoolExecutor(1) if p.segments_in_thread and R > 1 else None
+    ahead = pool.submit(segment, 0) if pool is not None else None
+    try:
+        for i in range(R):  # one keyframe per step
+            segs[i] = ahead.result() if ahead is not None else segment(i)
+            if pool is not None and i + 1 < R:
+                ahead = pool.submit(segment, i + 1)
+            fills[i], owner[i], on_plane = plane_fills(segs[i], depths[i], Ks[i], depth_range,
+                                                       p, rng, True)
+            if p.snap_stereo:  # stereo pixels that are plane inliers take the plane's depth
+                depths[i] = np.where(on_plane > 0, on_plane, depths[i])
+            if progress is not None:
+                progress((i + 1) / (2 * R), f"planar completion {i + 1}/{R}")
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     t1 = time.perf_counter()
     dev = torch.device(device)
     with torch_threads(1, dev):  # small ops: one thread is faster on a shared machine

@@ -43,3 +43,6 @@ class CompletionParams:
     snap_stereo: bool = True
     propagate_keep_seen: bool = False  # keep the neighbours' depth off every plane too
     seed: int = 0
+    # The next keyframe's colour segments computed in a second thread during this one's fills
+    # (the same segments either way).
+    segments_in_thread: bool = True
