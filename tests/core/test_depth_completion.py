@@ -118,6 +118,13 @@ def test_sources_mark_every_pixel(scene, completed):
     assert np.array_equal(plain.depths[plain.source == STEREO], stereo.depths[st])
 
 
+def test_segments_in_a_second_thread_give_the_same_depth(scene, completed):
+    alone = complete(scene, segments_in_thread=False)
+    assert (completed.source == COMPLETED).sum() > 0
+    assert np.array_equal(alone.depths, completed.depths)
+    assert np.array_equal(alone.source, completed.source)
+
+
 def test_off_by_spread_or_support_means_no_fill(scene):
     # a spread over 100% of the region or a support of more pixels than an image has: no fill
     # (the propagation round also puts the neighbours' depth on this view's planes, whatever
