@@ -11,14 +11,6 @@ import numpy as np
 import torch
 
 
-def project(points: torch.Tensor, K: torch.Tensor, world_to_cam: torch.Tensor):
-    """Pixel coordinates (..., 2) and depth (...) of world ``points`` (..., 3) in one camera."""
-    cam = points @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
-    z = cam[..., 2]
-    uv = (cam @ K.T)[..., :2] / z.clamp_min(1e-6)[..., None]
-    return uv, z
-
-
 def pair_maps(K_from: torch.Tensor, pose_from: torch.Tensor, K_to: torch.Tensor,
               pose_to: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(..., 3, 3) A and (..., 3) b such that a pixel [u, v, 1] of camera ``from`` at depth d has
