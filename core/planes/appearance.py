@@ -68,15 +68,21 @@ class ColorJoinParams:
 
 @dataclass
 class ColorParams:
-    """The colour step of grouping: the join (None: off), then the split (None: off)."""
+    """The colour step of grouping: the occlusion rejoin by colour and the join (None: off),
+    then the split (None: off)."""
 
     split: ColorSplitParams | None = None
     join: ColorJoinParams | None = None
 
 
 def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count: np.ndarray,
-                 params: ColorParams) -> np.ndarray:
-    """:func:`join_by_color` then :func:`split_by_color` as ``params`` asks."""
+                 params: ColorParams, views=None, occlusion=None) -> np.ndarray:
+    """:func:`rejoin_occluded_by_color` (with keyframe ``views`` and the occlusion join's
+    ``occlusion`` params), :func:`join_by_color`, then :func:`split_by_color`, as ``params``
+    asks."""
+    if params.join is not None and views is not None and occlusion is not None:
+        labels = rejoin_occluded_by_color(labels, points, normals, views, colors, views_count,
+                                          occlusion, params.join)
     if params.join is not None:
         labels = join_by_color(labels, points, normals, edges, colors, views_count, params.join)
     if params.split is not None:
@@ -298,4 +304,43 @@ def join_by_color(labels, points, normals, edges, colors: np.ndarray, views_coun
     lowest = np.full(comp.max() + 1, num, np.int64)
     np.minimum.at(lowest, comp, np.arange(num))
     labels[sel] = lowest[comp[labels[sel]]]
+    return labels
+
+
+def rejoin_occluded_by_color(labels, points, normals, views, colors: np.ndarray,
+                             views_count: np.ndarray, occlusion, params: ColorJoinParams
+                             ) -> np.ndarray:
+    """Labels (V,) where parts that the occlusion join (core/planes/occlusion.py) would join on
+    geometry alone (coplanar, gap hidden from every keyframe) are joined when their median
+    colours agree (within ``params.delta``), whatever their embeddings: each part of such a
+    group joins the group's largest part if its colour matches that part's. The AirPlanes
+    embeddings of one floor's parts on either side of a bed can differ by more than the
+    occlusion join's embedding limit; their colour does not."""
+    from .occlusion import join_occluded_parts
+    from .planarize import group_median
+
+    labels = np.asarray(labels, np.int64).copy()
+    sel = labels >= 0
+    if not sel.any():
+        return labels
+    groups = join_occluded_parts(labels, points, normals, views, None, occlusion)
+    num = int(labels.max()) + 1
+    counts = np.bincount(labels[sel], minlength=num)
+    seen = sel & (np.asarray(views_count) >= params.min_views)
+    med = group_median(colors[seen], labels[seen], num)
+    has = np.bincount(labels[seen], minlength=num) > 0
+    part_group = np.full(num, -1, np.int64)
+    part_group[labels[sel]] = groups[sel]
+    weight = np.array([params.lightness_weight, 1.0, 1.0])
+    target = np.arange(num)
+    for g in np.unique(part_group[part_group >= 0]):
+        parts = np.flatnonzero(part_group == g)
+        if len(parts) < 2:
+            continue
+        big = parts[np.argmax(counts[parts])]
+        for q in parts:
+            if (q != big and has[q] and has[big]
+                    and np.linalg.norm((med[q] - med[big]) * weight) < params.delta):
+                target[q] = big
+    labels[sel] = target[labels[sel]]
     return labels

@@ -625,7 +625,8 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
         from .appearance import apply_colors
 
         report(0.97, "joining and splitting planes by colour")
-        labels = apply_colors(labels, pts, nrm, _edges(edges), colors[0], colors[1], color_split)
+        labels = apply_colors(labels, pts, nrm, _edges(edges), colors[0], colors[1], color_split,
+                              views, join)
     labels = relabel_compact(labels)
     report(1.0, f"{_plane_count(labels)} planes")
     return labels

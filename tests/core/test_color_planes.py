@@ -13,8 +13,13 @@ import cv2
 import numpy as np
 
 from core.fusion.meshing import mesh_edges
-from core.planes.appearance import (ColorJoinParams, ColorParams, ColorSplitParams,
-                                    join_by_color, vertex_colors)
+from core.planes.appearance import (
+    ColorJoinParams,
+    ColorParams,
+    ColorSplitParams,
+    join_by_color,
+    vertex_colors,
+)
 from core.planes.grouping import GroupingParams, group_planes
 from tests.meshes import grid
 
@@ -158,3 +163,29 @@ def test_touching_floor_parts_of_one_colour_are_joined_the_rug_is_not():
     step = pts.copy()
     step[part == 1, 2] += 0.10
     assert len(np.unique(join_by_color(part, step, nrm, edges, lab, count))) == 3
+
+
+def test_floor_parts_behind_a_bed_rejoin_by_colour_whatever_their_embeddings():
+    """The occlusion join's scene (a bed across the room hides a band of floor): its two parts
+    join by colour although their embeddings are far apart (the occlusion join alone keeps them
+    apart then); a part of another colour does not."""
+    from core.planes.appearance import rejoin_occluded_by_color
+    from core.planes.occlusion import JoinParams, join_occluded_parts
+    from tests.core.test_occlusion_join import BED, FLOOR_PARTS, parts_mesh
+    from tests.core.test_occlusion_join import EYES as BED_EYES
+    from tests.core.test_occlusion_join import render as render_depth
+
+    views = render_depth([BED], BED_EYES)
+    pts, _, nrm, part = parts_mesh(FLOOR_PARTS)
+    emb = np.where(part[:, None] == 0, 0.0, 1.0) * np.ones((1, 3))
+    assert len(np.unique(join_occluded_parts(part, pts, nrm, views, emb))) == 2
+    count = np.full(len(pts), 3)
+    same = np.tile(lab_of([0.62, 0.46, 0.30]), (len(pts), 1))
+    out = rejoin_occluded_by_color(part, pts, nrm, views, same, count, JoinParams(),
+                                   ColorJoinParams())
+    assert len(np.unique(out)) == 1
+    other = same.copy()
+    other[part == 1] = lab_of([0.20, 0.30, 0.70])
+    out = rejoin_occluded_by_color(part, pts, nrm, views, other, count, JoinParams(),
+                                   ColorJoinParams())
+    assert len(np.unique(out)) == 2
