@@ -244,6 +244,8 @@ class ReconstructionConfig:
                                         group="online", min=0.0, min_exclusive=True, max=10.0)
     online_mlp_frames: int = option(8, "online: keyframes per MLP iteration (0: the paper's "
                                        "schedule, up to 50)", group="online", min=0, max=10_000)
+    online_mlp_iterations: int = option(5, "online: MLP iterations per keyframe (the paper's "
+                                           "10)", group="online", min=1, max=10_000)
     meanshift_merge_distance: float = option(
         0.5, "online: merge mean-shift planes whose median embeddings are this close",
         group="online", min=0.0, max=10.0)
@@ -348,12 +350,14 @@ class ReconstructionConfig:
 
     def online_mlp_params(self, device: str = "cpu"):
         """The per-scene MLP with the online schedule: the paper's, or ``online_mlp_frames``
-        keyframes per iteration (a fifth of them the newest)."""
+        keyframes per iteration (a fifth of them the newest), ``online_mlp_iterations`` per
+        keyframe."""
         mlp = self.mlp_params(device)
         if self.online_mlp_frames:
             n = max(2, self.online_mlp_frames)
             mlp.all_frames_below, mlp.recent_frames = n, max(1, n // 5)
             mlp.older_frames = n - mlp.recent_frames
+        mlp.iterations_per_keyframe = self.online_mlp_iterations
         return mlp
 
     def airplanes_params(self, device: str = "cpu"):

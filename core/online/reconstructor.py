@@ -1,12 +1,14 @@
 """The state of one online run: the growing TSDF, the per-scene MLP and the last plane assignment.
 
 Per keyframe (:meth:`OnlineReconstructor.add_keyframe`): depth fused into the TSDF, the
-keyframe's 2-D cues computed, the MLP updated with the paper's online schedule (10 iterations,
-``EmbeddingTrainer.step``). With ``overlap_mlp`` (the default) a keyframe's MLP update runs in a
-worker thread while the next keyframe is fused and its cues computed (torch, SLIC, OpenCV and
-numpy release the GIL, so two cores can both work); the MLP sees the same keyframes in the same
-order as without it, so the weights are the same. ``wait`` is the time a keyframe waited for the
-previous one's MLP, ``wall`` the keyframe path's own time (what bounds the keyframe rate).
+keyframe's 2-D cues computed, the MLP updated with the online schedule
+(``MLPParams.iterations_per_keyframe`` iterations of ``EmbeddingTrainer.step``: the paper's 10,
+the worker's ``--online-mlp-iterations``). With ``overlap_mlp`` (the default) a keyframe's MLP
+update runs in a worker thread while the next keyframe is fused and its cues computed (torch,
+SLIC, OpenCV and numpy release the GIL, so two cores can both work); the MLP sees the same
+keyframes in the same order as without it, so the weights are the same. ``wait`` is the time a
+keyframe waited for the previous one's MLP, ``wall`` the keyframe path's own time (what bounds
+the keyframe rate).
 Per update (:meth:`OnlineReconstructor.request_update`, every K keyframes): the mesh
 re-extracted, embeddings evaluated on its vertices, planes by mean-shift with geometry
 (``core.online.planes``), planarized, ids kept stable by Hungarian matching against the last

@@ -340,3 +340,21 @@ def test_a_failed_background_update_is_raised_by_the_next_request_or_close():
             else:
                 rec.request_update()
         rec.close()  # the error was raised once; closing again is clean
+
+
+def test_online_mlp_iterations_from_the_config_set_the_update_per_keyframe():
+    """``--online-mlp-iterations`` is the number of MLP iterations each keyframe's update runs
+    (the worker's own reconstructor, real cues and MLP)."""
+    from core.config import ReconstructionConfig
+    from core.cues import make_provider
+    from core.online.pipeline import _reconstructor
+
+    config = ReconstructionConfig(online_mlp_iterations=2, voxel_size=0.08)
+    assert config.online_mlp_params().iterations_per_keyframe == 2
+    rec = _reconstructor(config, make_provider("default"), "cpu")
+    for pose in camera_path(6)[::2]:
+        depth = render_depth(pose)
+        color = np.dstack([(np.clip(depth / 5, 0, 1) * 255).astype(np.uint8)] * 3)
+        rec.add_keyframe(color, depth, K, pose)
+    rec.close()
+    assert rec.trainer.iterations == 3 * 2
