@@ -37,6 +37,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .occlusion import join_occluded_parts, project_to_pixels
+
 
 @dataclass
 class ColorSplitParams:
@@ -107,13 +109,7 @@ def vertex_colors(points: np.ndarray, views, images, margin: float = 0.05
             raise ValueError(f"colour image {img.shape[:2]} does not match depth {(h, w)}")
         rgb = img.astype(np.float32) * np.float32(1 / 255 if img.dtype == np.uint8 else 1)
         lab = cv2.cvtColor(np.ascontiguousarray(rgb[..., :3]), cv2.COLOR_RGB2LAB)
-        cam = (pts - pose[:3, 3]) @ pose[:3, :3]
-        z = cam[:, 2]
-        front = z > 1e-3
-        zs = np.where(front, z, 1.0)
-        u = np.round(K[0, 0] * cam[:, 0] / zs + K[0, 2]).astype(np.int64)
-        v = np.round(K[1, 1] * cam[:, 1] / zs + K[1, 2]).astype(np.int64)
-        inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        u, v, z, inside = project_to_pixels(pts, K, pose, (h, w))
         idx = np.flatnonzero(inside)
         d = depth[v[idx], u[idx]]
         ok = (d > 0) & (np.abs(d - z[idx]) < margin + 0.02 * z[idx])
@@ -316,7 +312,6 @@ def rejoin_occluded_by_color(labels, points, normals, views, colors: np.ndarray,
     group joins the group's largest part if its colour matches that part's. The AirPlanes
     embeddings of one floor's parts on either side of a bed can differ by more than the
     occlusion join's embedding limit; their colour does not."""
-    from .occlusion import join_occluded_parts
     from .planarize import group_median
 
     labels = np.asarray(labels, np.int64).copy()

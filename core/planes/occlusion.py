@@ -107,6 +107,21 @@ def gap_points(a_pts: np.ndarray, b_pts: np.ndarray, tree_a: cKDTree, normal: np
     return pts, gap
 
 
+def project_to_pixels(points: np.ndarray, K: np.ndarray, pose: np.ndarray,
+                      shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """World ``points`` (M, 3) in a keyframe (``K``, camera-to-world ``pose``, image ``shape``):
+    (M,) rounded pixel ``u``, ``v``, camera depth ``z`` and ``inside`` (in front and in the
+    image)."""
+    cam = (points - pose[:3, 3]) @ pose[:3, :3]
+    z = cam[:, 2]
+    front = z > 1e-3
+    zs = np.where(front, z, 1.0)
+    u = np.round(K[0, 0] * cam[:, 0] / zs + K[0, 2]).astype(np.int64)
+    v = np.round(K[1, 1] * cam[:, 1] / zs + K[1, 2]).astype(np.int64)
+    inside = front & (u >= 0) & (u < shape[1]) & (v >= 0) & (v < shape[0])
+    return u, v, z, inside
+
+
 def gap_evidence(points: np.ndarray, views: Views, margin: float
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per point (M,): ``empty``, some keyframe that looks at it measures depth more than
@@ -120,13 +135,7 @@ def gap_evidence(points: np.ndarray, views: Views, margin: float
     depths = np.asarray(views.depths)
     _, h, w = depths.shape
     for depth, K, pose in zip(depths, np.asarray(views.Ks), np.asarray(views.poses)):
-        cam = (points - pose[:3, 3]) @ pose[:3, :3]
-        z = cam[:, 2]
-        front = z > 1e-3
-        zs = np.where(front, z, 1.0)
-        u = np.round(K[0, 0] * cam[:, 0] / zs + K[0, 2]).astype(np.int64)
-        v = np.round(K[1, 1] * cam[:, 1] / zs + K[1, 2]).astype(np.int64)
-        inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        u, v, z, inside = project_to_pixels(points, K, pose, (h, w))
         d = np.zeros(len(points), dtype=np.float64)
         d[inside] = depth[v[inside], u[inside]]
         seen = inside & (d > 0)
