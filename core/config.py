@@ -244,8 +244,9 @@ class ReconstructionConfig:
                                         group="online", min=0.0, min_exclusive=True, max=10.0)
     online_mlp_frames: int = option(8, "online: keyframes per MLP iteration (0: the paper's "
                                        "schedule, up to 50)", group="online", min=0, max=10_000)
-    online_mlp_iterations: int = option(5, "online: MLP iterations per keyframe (the paper's "
-                                           "10)", group="online", min=1, max=10_000)
+    online_mlp_iterations: int = option(
+        10, "online: MLP iterations per keyframe (the paper's 10; 5 makes a keyframe about 1.5x "
+            "faster, docs/METHOD.md, Tuning history)", group="online", min=1, max=10_000)
     meanshift_merge_distance: float = option(
         0.5, "online: merge mean-shift planes whose median embeddings are this close",
         group="online", min=0.0, max=10.0)

@@ -71,7 +71,7 @@ class TrainingFreeParams:
     # Superpixels.
     n_segments: int = 300
     compactness: float = 10.0
-    slic_iterations: int = 4
+    slic_iterations: int = 6
     normal_weight: float = 20.0     # Lab units per unit normal difference
     depth_weight: float = 40.0      # Lab units per unit of log depth
     # Merging.

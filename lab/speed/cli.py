@@ -136,6 +136,9 @@ def grouping_rows(mesh, emb, peer: Open3DPeer | None, name: str, repeats: int,
     runs = [("product geometry-only", lambda: stages.group(mesh, None, config))]
     if emb is not None:
         runs.append(("product embedding RANSAC", lambda: stages.group(mesh, emb, config)))
+    if emb is not None and gt is None:  # the timing rows: the step Open3D's loop compares to
+        runs.append(("product embedding RANSAC, RANSAC step alone",
+                     lambda: stages.ransac_alone(mesh, emb, config)))
     rows = []
     for tool, fn in runs:
         t = timed(fn, repeats)

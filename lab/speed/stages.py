@@ -11,7 +11,7 @@ from core.embeddings.airplanes import KeyframeCues, compute_cues, training_sampl
 from core.embeddings.mlp import EmbeddingTrainer, fit_offline
 from core.fusion.meshing import Mesh, extract_mesh
 from core.fusion.tsdf import TSDFParams, TSDFVolume, fuse_tsdf
-from core.planes.grouping import group_planes
+from core.planes.grouping import group_planes, sequential_ransac
 
 from .inputs import Frames
 
@@ -55,6 +55,16 @@ def group(m: Mesh, embeddings: np.ndarray | None = None,
     return group_planes(m.vertices, m.normals, m.edges,
                         method="geometry" if embeddings is None else "embedding",
                         embeddings=embeddings, params=params, device="cpu")
+
+
+def ransac_alone(m: Mesh, embeddings: np.ndarray | None = None,
+                 config: ReconstructionConfig | None = None) -> np.ndarray:
+    """The sequential RANSAC step of :func:`group` alone (no merge, split, refit): the part that
+    Open3D's ``segment_plane`` loop does, CPU."""
+    params = (config or ReconstructionConfig()).grouping_params()
+    return sequential_ransac(m.vertices, m.normals,
+                             "geometry" if embeddings is None else "embedding", params,
+                             embeddings=embeddings, device="cpu")
 
 
 def plane_count(labels: np.ndarray) -> int:

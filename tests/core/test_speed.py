@@ -50,8 +50,9 @@ def test_speed_end_to_end_without_peer(scene, tmp_path):
     assert [r["threads"] for r in result["tsdf"]] == [1, "default"]
     for r in result["tsdf"]:
         assert r["frames"] == 10 and r["vertices"] > 0 and r["median_s"] > 0
-    assert {r["tool"] for r in result["grouping"]} == {"product geometry-only",
-                                                      "product embedding RANSAC"}
+    assert {r["tool"] for r in result["grouping"]} == {
+        "product geometry-only", "product embedding RANSAC",
+        "product embedding RANSAC, RANSAC step alone"}
     stages = [r["stage"] for r in result["stages"]]
     assert stages[:4] == ["marching cubes (extract_mesh)", "2-D cues (training-free)",
                           "MLP fit (offline schedule)", "MLP evaluation on the vertices"]
