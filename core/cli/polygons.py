@@ -110,6 +110,8 @@ def read_result(folder: Path) -> tuple[list[dict], list[float] | None,
                 raise ValueError("'up' must be 3 finite numbers")
         for r in records:
             r["id"], r["offset"] = int(r["id"]), float(r["offset"])
+            if not 0 <= r["id"] < 2**31:
+                raise ValueError(f"plane id {r['id']} is not an id (0 to 2^31 - 1)")
             r["normal"] = [float(x) for x in r["normal"]]
             if len(r["normal"]) != 3 or not np.all(np.isfinite(r["normal"] + [r["offset"]])) \
                     or np.linalg.norm(r["normal"]) < 1e-6:

@@ -334,6 +334,22 @@ def test_polygons_command_gives_a_document_or_a_clear_error(data):
         _count("polygons command", "document" if code == 0 else "clear error")
 
 
+@pytest.mark.parametrize("plane_id", [1e308, -1e308, -1, 2**31])
+def test_polygons_command_refuses_a_plane_id_out_of_range(plane_id):
+    """Found by the fuzzer: an id of 1e308 overflowed numpy's bincount with a traceback."""
+    with scratch() as tmp:
+        folder = _result_folder(tmp / "r")
+        meta = json.loads((folder / "planes.json").read_text())
+        meta["planes"][0]["id"] = plane_id
+        (folder / "planes.json").write_text(json.dumps(meta))
+        err = io.StringIO()
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+            code = polygons_cli.main([str(folder), "--out", str(tmp / "out.json")])
+        assert code == 1
+        assert err.getvalue().startswith("error: ") and "is not an id" in err.getvalue()
+        assert not (tmp / "out.json").exists()
+
+
 @FUZZ
 @given(data=st.data())
 def test_planes_document_reader(data):
