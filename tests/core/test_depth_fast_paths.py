@@ -61,21 +61,32 @@ def views(seed: int, n: int = 5):
     return np.stack(depths), Ks, poses
 
 
+def reference_world_points(depth, K, pose):
+    """(H*W, 3) pixel centres with homogeneous 1, and (H*W, 3) their world points at ``depth``."""
+    h, w = depth.shape
+    v, u = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(h * w)], 1)
+    return pix, (pix @ np.linalg.inv(K).T) * depth.reshape(-1, 1) @ pose[:3, :3].T + pose[:3, 3]
+
+
+def reference_project(pts, K, pose, h, w):
+    """World ``pts`` in camera (``K``, ``pose``): camera depth, rounded pixel u, v, inside."""
+    w2c = np.linalg.inv(pose)
+    cam = pts @ w2c[:3, :3].T + w2c[:3, 3]
+    z = cam[:, 2]
+    uv = (cam @ K.T)[:, :2] / np.maximum(z, 1e-6)[:, None]
+    ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+    return z, ui, vi, (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+
+
 def reference_consistent_views(depth, K, pose, others, K_others, pose_others, max_pixels,
                                max_rel_depth):
     """Every pixel, world points and back, the plain way (the test the fast path must keep)."""
     M, h, w = others.shape
-    v, u = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    pix = np.stack([u.ravel(), v.ravel(), np.ones(h * w)], 1)
-    pts = (pix @ np.linalg.inv(K).T) * depth.reshape(-1, 1) @ pose[:3, :3].T + pose[:3, 3]
+    pix, pts = reference_world_points(depth, K, pose)
     count = np.zeros(h * w, int)
     for m in range(M):
-        w2c = np.linalg.inv(pose_others[m])
-        cam = pts @ w2c[:3, :3].T + w2c[:3, 3]
-        z = cam[:, 2]
-        uv = (cam @ K_others[m].T)[:, :2] / np.maximum(z, 1e-6)[:, None]
-        ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-        inside = (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+        z, ui, vi, inside = reference_project(pts, K_others[m], pose_others[m], h, w)
         d_other = others[m][vi.clip(0, h - 1), ui.clip(0, w - 1)]
         back = np.stack([ui, vi, np.ones(h * w)], 1) @ np.linalg.inv(K_others[m]).T
         world = (back * d_other[:, None]) @ pose_others[m][:3, :3].T + pose_others[m][:3, 3]
@@ -90,17 +101,10 @@ def reference_consistent_views(depth, K, pose, others, K_others, pose_others, ma
 
 def reference_free_space(depth, K, pose, others, K_others, pose_others, rel):
     M, h, w = others.shape
-    v, u = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    pix = np.stack([u.ravel(), v.ravel(), np.ones(h * w)], 1)
-    pts = (pix @ np.linalg.inv(K).T) * depth.reshape(-1, 1) @ pose[:3, :3].T + pose[:3, 3]
+    _, pts = reference_world_points(depth, K, pose)
     count = np.zeros(h * w, int)
     for m in range(M):
-        w2c = np.linalg.inv(pose_others[m])
-        cam = pts @ w2c[:3, :3].T + w2c[:3, 3]
-        z = cam[:, 2]
-        uv = (cam @ K_others[m].T)[:, :2] / np.maximum(z, 1e-6)[:, None]
-        ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-        inside = (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+        z, ui, vi, inside = reference_project(pts, K_others[m], pose_others[m], h, w)
         seen = others[m][vi.clip(0, h - 1), ui.clip(0, w - 1)]
         count += inside & (seen > 0) & (depth.ravel() > 0) & (z < seen * (1 - rel))
     return count.reshape(h, w)
