@@ -24,8 +24,10 @@ unlabelled vertex), are coplanar and have one median colour: a floor that RANSAC
 components split cut into touching parts whose embeddings differ. A rug or a door keeps its own
 plane, its colour differs.
 
-Grouping runs it after the small planes are dropped, for the AirPlanes methods by default
-(``ReconstructionConfig.color_split_delta``, ``color_split_geometry``); vectorised numpy / scipy.
+Grouping runs the joins before the small planes are dropped (a floor piece that furniture cut
+off joins its floor instead of being dropped) and the split after, for the AirPlanes methods by
+default (``ReconstructionConfig.color_split_delta``, ``color_split_geometry``); vectorised numpy
+/ scipy.
 """
 
 from __future__ import annotations
@@ -78,16 +80,19 @@ class ColorParams:
 
 
 def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count: np.ndarray,
-                 params: ColorParams, views=None, occlusion=None) -> np.ndarray:
+                 params: ColorParams, views=None, occlusion=None, joins: bool = True,
+                 split: bool = True) -> np.ndarray:
     """:func:`rejoin_occluded_by_color` (with keyframe ``views`` and the occlusion join's
-    ``occlusion`` params), :func:`join_by_color`, then :func:`split_by_color`, as ``params``
-    asks."""
-    if params.join is not None and views is not None and occlusion is not None:
+    ``occlusion`` params), :func:`join_by_color` (``joins``), then :func:`split_by_color`
+    (``split``), as ``params`` asks. Grouping runs the joins before the small planes are dropped
+    (a floor piece of under 100 vertices cut off by furniture joins its floor instead of being
+    dropped) and the split after (a split region may be smaller)."""
+    if joins and params.join is not None and views is not None and occlusion is not None:
         labels = rejoin_occluded_by_color(labels, points, normals, views, colors, views_count,
                                           occlusion, params.join)
-    if params.join is not None:
+    if joins and params.join is not None:
         labels = join_by_color(labels, points, normals, edges, colors, views_count, params.join)
-    if params.split is not None:
+    if split and params.split is not None:
         labels = split_by_color(labels, points, edges, colors, views_count, params.split)
     return labels
 

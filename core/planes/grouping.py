@@ -576,8 +576,8 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     plus a smoothness term over mesh edges (core/planes/refit.py). With per-vertex ``colors``
     (a ``(lab (V,3), views_count (V,))`` pair from :func:`~core.planes.appearance.vertex_colors`)
     and ``color_split`` (a :class:`~core.planes.appearance.ColorParams`), touching coplanar planes
-    of one colour are joined and regions of a plane whose colour sets them apart get planes of
-    their own, after the small planes are dropped (core/planes/appearance.py).
+    of one colour are joined (before the small planes are dropped) and regions of a plane whose
+    colour sets them apart get planes of their own (after; core/planes/appearance.py).
     """
     params = params or GroupingParams()
     if method not in METHODS:
@@ -620,13 +620,17 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     elif params.propagate_geometry:
         report(0.94, "propagating labels")
         labels = propagate_labels(labels, edges, nrm, params.propagation_rounds)
-    labels = drop_small_planes(labels, params.min_plane_vertices)
     if colors is not None and color_split is not None:
         from .appearance import apply_colors
 
-        report(0.97, "joining and splitting planes by colour")
+        report(0.96, "joining planes by colour")
         labels = apply_colors(labels, pts, nrm, _edges(edges), colors[0], colors[1], color_split,
-                              views, join)
+                              views, join, split=False)
+    labels = drop_small_planes(labels, params.min_plane_vertices)
+    if colors is not None and color_split is not None:
+        report(0.97, "splitting planes by colour")
+        labels = apply_colors(labels, pts, nrm, _edges(edges), colors[0], colors[1], color_split,
+                              views, join, joins=False)
     labels = relabel_compact(labels)
     report(1.0, f"{_plane_count(labels)} planes")
     return labels

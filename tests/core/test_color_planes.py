@@ -189,3 +189,39 @@ def test_floor_parts_behind_a_bed_rejoin_by_colour_whatever_their_embeddings():
     out = rejoin_occluded_by_color(part, pts, nrm, views, other, count, JoinParams(),
                                    ColorJoinParams())
     assert len(np.unique(out)) == 2
+
+
+def test_a_small_floor_piece_cut_off_by_a_bed_rejoins_before_small_planes_are_dropped():
+    """A floor piece of under 100 vertices behind a bed, its embeddings 0.6 from the floor's
+    (one RANSAC plane at the pipeline's r_e 0.7, beyond the occlusion join's 0.5): grouping
+    joins it to the floor by its colour instead of dropping it as a small plane; of another
+    colour it is dropped."""
+    from core.planes.occlusion import JoinParams
+    from tests.core.test_occlusion_join import BED, parts_mesh
+    from tests.core.test_occlusion_join import EYES as BED_EYES
+    from tests.core.test_occlusion_join import render as render_depth
+
+    views = render_depth([BED], BED_EYES)
+    pts, faces, nrm, part = parts_mesh([(0.0, 1.55, 0.0, 3.0, 0.0), (2.45, 2.8, 1.0, 1.4, 0.0)])
+    assert 20 < (part == 1).sum() < 100
+    edges = mesh_edges(faces)
+    emb = np.where(part[:, None] == 0, 0.0, 0.6 / np.sqrt(3)) * np.ones((1, 3))
+    count = np.full(len(pts), 3)
+    same = np.tile(lab_of([0.62, 0.46, 0.30]), (len(pts), 1))
+    color = ColorParams(ColorSplitParams(), ColorJoinParams())
+
+    def group(colors):
+        return group_planes(pts, nrm, edges, "embedding", embeddings=emb,
+                            params=params, views=views, join=JoinParams(), colors=colors,
+                            color_split=color)
+
+    params = GroupingParams(seed=0, embedding_radius=0.7)
+    plain = group_planes(pts, nrm, edges, "embedding", embeddings=emb, params=params, views=views,
+                         join=JoinParams())
+    assert (plain[part == 0] >= 0).all() and (plain[part == 1] < 0).all()
+    joined = group((same, count))
+    assert len(np.unique(joined)) == 1 and joined[0] >= 0
+    other = same.copy()
+    other[part == 1] = lab_of([0.20, 0.30, 0.70])
+    apart = group((other, count))
+    assert (apart[part == 0] == apart[0]).all() and (apart[part == 1] < 0).all()
