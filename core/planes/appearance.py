@@ -9,9 +9,11 @@ pixels it projects to where the keyframe's depth agrees (nothing in front of it)
 
 - smooths the colours over the plane's own mesh edges (a few rounds), so thin texture (grout,
   wood grain, narrow stripes) fades while a region of a few decimetres keeps its colour;
-- takes the plane's dominant colour as the median of its vertices and marks the vertices whose
-  colour is farther than ``delta`` from it (lightness weighted by ``lightness_weight``: shading and
-  soft shadows change lightness far more than hue);
+- takes the plane's dominant colour as the median of its densest colour mode (for one colour
+  the plane's median; for two touching tops of two colours one of them, where the median of the
+  mix is neither) and marks the vertices whose colour is farther than ``delta`` from it
+  (lightness weighted by ``lightness_weight``: shading and soft shadows change lightness far
+  more than hue);
 - closes the marked set over mesh edges (one ring grown, one shrunk), so a poster with parts near
   the wall's colour stays one region, and takes its connected components;
 - makes a component a plane of its own when it has at least ``min_vertices`` vertices seen by
@@ -52,7 +54,7 @@ class ColorSplitParams:
     trim_rings: int = 2            # outer rings of a region given back by their own colour
     min_vertices: int = 40         # smaller regions stay in their plane
     min_width: float = 0.1         # m: a region narrower than this (its in-plane spread) stays
-    max_share: float = 0.5         # a region must hold less than this share of its plane
+    max_share: float = 0.6         # a region must hold less than this share of its plane
     min_plane_vertices: int = 200  # smaller planes are not split
     min_views: int = 2             # a vertex's colour counts when this many keyframes saw it
 
@@ -186,6 +188,19 @@ def _width(pts: np.ndarray) -> float:
     return float(np.sqrt(12.0 * max(ev[1], 0.0)))  # ev[0] ~ 0: the plane's normal direction
 
 
+def _dominant_color(c: np.ndarray, weight: np.ndarray, delta: float, samples: int = 400
+                    ) -> np.ndarray:
+    """The median colour of the densest colour mode of ``c`` (N,3): of evenly spaced samples, the
+    one with the most samples within ``delta / 2``, and the colours within ``delta / 2`` of it.
+    For a plane of one colour this is its median; for two touching tops of two colours, about
+    half each, it is one of the two (the median of the mix is neither)."""
+    sub = c[np.linspace(0, len(c) - 1, min(samples, len(c))).astype(np.int64)] * weight
+    dist = np.linalg.norm(sub[:, None, :] - sub[None, :, :], axis=2)
+    mode = sub[int(np.argmax((dist < delta / 2).sum(1)))]
+    near = np.linalg.norm(c * weight - mode, axis=1) < delta / 2
+    return np.median(c[near], axis=0) if near.any() else np.median(c, axis=0)
+
+
 def split_by_color(labels, points, edges, colors: np.ndarray, views_count: np.ndarray,
                    params: ColorSplitParams | None = None) -> np.ndarray:
     """Labels (V,) where every region of a plane whose colour sets it apart (module notes) has
@@ -215,7 +230,7 @@ def split_by_color(labels, points, edges, colors: np.ndarray, views_count: np.nd
         if len(good) < p.min_plane_vertices:
             continue
         c = _smooth(colors, idx, s, d, seen, p.smooth_rounds)
-        ref = np.median(c[good], axis=0)
+        ref = _dominant_color(c[good], weight, p.delta)
         far = np.zeros(num, dtype=bool)
         far[good] = np.linalg.norm((c[good] - ref) * weight, axis=1) > p.delta
         if far.sum() < p.min_vertices:

@@ -225,3 +225,30 @@ def test_a_small_floor_piece_cut_off_by_a_bed_rejoins_before_small_planes_are_dr
     other[part == 1] = lab_of([0.20, 0.30, 0.70])
     apart = group((other, count))
     assert (apart[part == 0] == apart[0]).all() and (apart[part == 1] < 0).all()
+
+
+def test_touching_tops_of_one_height_split_where_their_colours_differ():
+    """Two cabinet tops of one height side by side in one mesh (no crease between them): of two
+    colours (white paint, wood) they become two planes, whatever their widths (half each
+    included); of one colour they stay one plane (nothing in the images sets them apart)."""
+    rng = np.random.default_rng(0)
+    paint, wood = lab_of([0.85, 0.84, 0.80]), lab_of([0.60, 0.40, 0.25])
+    for w1, w2, colours in ((0.8, 0.6, (paint, wood)), (0.7, 0.7, (paint, wood)),
+                            (0.55, 0.9, (wood, paint)), (0.7, 0.7, (wood, wood))):
+        nu, nv = int(round((w1 + w2) / 0.04)) + 1, 14
+        pts, faces = grid((0.0, 0.0, 0.8), (w1 + w2, 0, 0), (0, 0.52, 0), nu, nv)
+        nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+        left = pts[:, 0] < w1 - 1e-9
+        lab = np.where(left[:, None], colours[0], colours[1]) + rng.normal(0, 1.5, (len(pts), 3))
+        labels = group_planes(pts, nrm, mesh_edges(faces),
+                              params=GroupingParams(min_plane_vertices=50),
+                              colors=(lab.astype(np.float32), np.full(len(pts), 3)),
+                              color_split=ColorParams(ColorSplitParams(), ColorJoinParams()))
+        assert (labels >= 0).all()
+        if colours[0] is colours[1]:
+            assert len(np.unique(labels)) == 1
+            continue
+        assert len(np.unique(labels)) == 2
+        for side in (left, ~left):
+            mine = labels == np.bincount(labels[side]).argmax()
+            assert (mine & side).sum() / (mine | side).sum() > 0.9
