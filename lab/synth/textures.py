@@ -65,11 +65,11 @@ def _wood(rng, rec, n):
 def _tiles(rng, rec, n):
     k = rec.get("count", 4)
     grout = rec.get("grout", 0.04)
-    t = n // k
-    idx = np.arange(n) // t
+    pos = np.arange(n) * k / n  # tile coordinate; for n a multiple of k, n // k pixels a tile
+    idx = np.floor(pos).astype(np.int64)
     jitter = 1 + rec.get("jitter", 0.08) * rng.standard_normal((k, k))
     img = _rgb(rec["color"]) * jitter[idx[:, None], idx[None, :]][..., None]
-    local = (np.arange(n) % t) / t
+    local = pos - idx
     line = (local < grout / 2) | (local > 1 - grout / 2)
     mask = line[:, None] | line[None, :]
     img = np.where(mask[..., None], _rgb(rec.get("grout_color", (0.55, 0.55, 0.52))), img)

@@ -427,6 +427,18 @@ def test_wallpaper_texture_has_stripes():
     assert columns.max() - columns.min() > 40
 
 
+def test_tiles_texture_takes_any_tile_count():
+    """A tile count that does not divide the image size (varied seed 3008 drew 6 tiles on 256
+    pixels and crashed) gives that many tiles, as a multiple does."""
+    from lab.synth.textures import make_texture
+
+    for count in (4, 6, 7):
+        img = make_texture({"type": "tiles", "color": (0.7, 0.7, 0.7), "count": count, "seed": 2,
+                            "size": 256, "jitter": 0.0}).astype(float)
+        grout = img.mean(axis=(0, 2)) < img.mean() - 10  # grout columns are darker
+        assert (grout & ~np.roll(grout, 1)).sum() == count  # one band per tile edge (it wraps)
+
+
 def test_new_splits_use_the_varied_preset_and_leave_the_old_ones_alone():
     from lab.benchmark.splits import SPLITS
 
