@@ -30,6 +30,11 @@ Implementation notes
   the paper's. ``score_stages=()`` scores every hypothesis exactly on every remaining vertex (the
   paper's procedure, much slower on CPU); on the test rooms and benchmark scenes both agree as well
   as two exact runs with different seeds agree with each other.
+- Scoring speed (the same counts, bit for bit): the built-in tests' seed terms are packed once
+  per plane (``_Scorer``), every block is computed in reused buffers (``_Workspace``: a fresh
+  block per call is a fresh memory mapping), and the exact scoring of all hypotheses counts each
+  distinct seed once and, for the embedding test, scores bands of hypotheses along one embedding
+  coordinate only on the vertices within ``r_e`` of the band (the others cannot be inliers).
 - Inlier tests compare squares (``dist^2 < r_d^2``...) and the built-in ones count through a float
   margin (``min`` of the two conditions, > 0 = inlier), which vectorises better than booleans.
 - Randomness comes only from a CPU ``torch.Generator`` seeded with ``params.seed``, and ties are
@@ -95,7 +100,7 @@ class GroupingParams:
     # Speed / memory (not in the paper).
     # successive scoring stages (vertices sampled, hypotheses kept); () = exact, as in the paper
     score_stages: tuple[tuple[int, int], ...] = ((64, 100), (512, 10), (4096, 1))
-    chunk_elems: int = 1 << 16        # max hypothesis x vertex entries evaluated per block
+    chunk_elems: int = 1 << 18        # max hypothesis x vertex entries evaluated per block
     cpu_threads: int | None = 1       # torch intra-op threads for RANSAC on CPU (None: as is)
 
 
@@ -198,49 +203,87 @@ def _chunked(block: Callable[[VertexSet, VertexSet, GroupingParams], torch.Tenso
     return out
 
 
-def _plane_distance(seeds: VertexSet, verts: VertexSet) -> torch.Tensor:
-    """(H,V) signed distance of each vertex to each seed plane (one addmm)."""
+class _Workspace:
+    """Reused float buffers for the (H,V) margin blocks of one RANSAC run.
+
+    A fresh (H,V) block per matmul is a large allocation that the C library maps afresh from the
+    system each time (page faults on every call); one buffer, grown when a larger block is asked
+    for, avoids that. Not shared between threads: each :func:`sequential_ransac` call owns one."""
+
+    __slots__ = ("flat",)
+
+    def __init__(self) -> None:
+        self.flat: torch.Tensor | None = None
+
+    def blocks(self, count: int, h: int, v: int, device) -> list[torch.Tensor]:
+        """``count`` disjoint contiguous (h,v) float32 views."""
+        need = count * h * v
+        if self.flat is None or self.flat.numel() < need or self.flat.device != device:
+            self.flat = torch.empty(max(need, 1), dtype=torch.float32, device=device)
+        return [self.flat[k * h * v:(k + 1) * h * v].view(h, v) for k in range(count)]
+
+
+def _out(work: list[torch.Tensor] | None, k: int) -> torch.Tensor | None:
+    return None if work is None else work[k]
+
+
+def _rsub_(x: torch.Tensor, c: float) -> torch.Tensor:
+    """``c - x`` in place, one pass (the same float as ``x.neg_().add_(c)``)."""
+    return torch.sub(torch.tensor(c, dtype=x.dtype), x, out=x)
+
+
+def _plane_distance(seeds: VertexSet, verts: VertexSet, out: torch.Tensor | None = None
+                    ) -> torch.Tensor:
+    """(H,V) signed distance of each vertex to each seed plane (one addmm, into ``out``)."""
     n = seeds.normals
     d = -(n * seeds.points).sum(dim=1, keepdim=True)
-    return torch.addmm(d, n, verts.points_t)
+    return torch.addmm(d, n, verts.points_t, out=out)
 
 
-def _normal_margin(seeds: VertexSet, verts: VertexSet, t: float) -> torch.Tensor:
+def _normal_margin(seeds: VertexSet, verts: VertexSet, t: float,
+                   out: torch.Tensor | None = None) -> torch.Tensor:
     """(H,V) float ``(n_s . n)^2 - t^2``, > 0 exactly where ``|n_s . n| > t``."""
-    b = seeds.normals @ verts.normals_t
+    b = torch.mm(seeds.normals, verts.normals_t, out=out)
     return b.mul_(b).sub_(t * t)
 
 
-def _distance_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+def _distance_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+                     out: torch.Tensor | None = None) -> torch.Tensor:
     """(H,V) float ``r_d^2 - dist^2``, > 0 exactly where ``|n_s . p + d_s| < r_d``."""
-    a = _plane_distance(seeds, verts)
-    return a.mul_(a).neg_().add_(params.distance_threshold ** 2)
+    a = _plane_distance(seeds, verts, out)
+    return _rsub_(a.mul_(a), params.distance_threshold ** 2)
 
 
-def _geometry_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+def _geometry_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+                     work: list[torch.Tensor] | None = None) -> torch.Tensor:
     """(H,V) float, > 0 exactly for inliers: ``min(r_d^2 - dist^2, (n_s . n)^2 - t_n^2)``.
 
     Squares instead of ``abs`` and one float ``minimum`` instead of two boolean comparisons and an
-    ``and``: in-place float ops that vectorise well (about twice as fast on CPU)."""
-    a = _distance_margin(seeds, verts, params)
+    ``and``: in-place float ops that vectorise well (about twice as fast on CPU). ``work``: two
+    (H,V) float buffers to compute in (see :class:`_Workspace`), or None."""
+    a = _distance_margin(seeds, verts, params, _out(work, 0))
     if params.normal_threshold <= 0:  # |n_s . n| > t always holds
         return a
-    return torch.minimum(a, _normal_margin(seeds, verts, params.normal_threshold), out=a)
+    b = _normal_margin(seeds, verts, params.normal_threshold, _out(work, 1))
+    return torch.minimum(a, b, out=a)
 
 
-def _embedding_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
+def _embedding_margin(seeds: VertexSet, verts: VertexSet, params: GroupingParams,
+                      work: list[torch.Tensor] | None = None) -> torch.Tensor:
     """(H,V) float, > 0 exactly for inliers: ``min(r_e^2 - ||e - e_s||^2, r_d^2 - dist^2)``, and
-    ``(n_s . n)^2 - t^2`` as a third term when ``embedding_normal_threshold`` t > 0."""
+    ``(n_s . n)^2 - t^2`` as a third term when ``embedding_normal_threshold`` t > 0. ``work``:
+    three (H,V) float buffers to compute in, or None."""
     if seeds.dim == 0 or verts.dim == 0:
         raise ValueError("the embedding inlier test needs per-vertex embeddings")
     # r_e^2 - ||e - e_s||^2 = 2 e_s . e - |e_s|^2 - |e|^2 + r_e^2
     e = torch.addmm(seeds.embeddings_sq[:, None], seeds.embeddings, verts.embeddings_t,
-                    alpha=-2.0)
-    e.add_(verts.embeddings_sq[None, :]).neg_().add_(params.embedding_radius ** 2)
-    a = torch.minimum(_distance_margin(seeds, verts, params), e, out=e)
+                    alpha=-2.0, out=_out(work, 0))
+    _rsub_(e.add_(verts.embeddings_sq[None, :]), params.embedding_radius ** 2)
+    a = torch.minimum(_distance_margin(seeds, verts, params, _out(work, 1)), e, out=e)
     if params.embedding_normal_threshold <= 0:
         return a
-    return torch.minimum(a, _normal_margin(seeds, verts, params.embedding_normal_threshold), out=a)
+    b = _normal_margin(seeds, verts, params.embedding_normal_threshold, _out(work, 2))
+    return torch.minimum(a, b, out=a)
 
 
 def _geometry_block(seeds: VertexSet, verts: VertexSet, params: GroupingParams) -> torch.Tensor:
@@ -276,19 +319,24 @@ TESTS: dict[str, InlierTest] = {"geometry": geometry_inliers, "embedding": embed
 
 
 def count_inliers(test: InlierTest, seeds: VertexSet, verts: VertexSet, params: GroupingParams,
-                  chunk_elems: int | None = None) -> torch.Tensor:
+                  chunk_elems: int | None = None, workspace: _Workspace | None = None
+                  ) -> torch.Tensor:
     """(H,) int64 inlier count of every hypothesis; the (H,V) mask never exists beyond one
-    block of ``chunk_elems`` entries (default ``params.chunk_elems``)."""
+    block of ``chunk_elems`` entries (default ``params.chunk_elems``). The built-in tests compute
+    their float margins in ``workspace``'s buffers (a new one per call when None)."""
     chunk_elems = params.chunk_elems if chunk_elems is None else chunk_elems
     h = len(seeds)
     step = _hypothesis_chunk(len(verts), chunk_elems, h)
     out = torch.empty(h, dtype=torch.int64, device=verts.points.device)
     margin = getattr(test, "margin", None)
+    if margin is not None:
+        work = (workspace or _Workspace()).blocks(3, min(step, h), len(verts), verts.data_t.device)
     for s in range(0, h, step):
         block = seeds.take(slice(s, s + step))
         if margin is not None:
-            # sign(m) clamped to {0, 1}: a float sum of ones, exact below 2^24 vertices
-            out[s:s + step] = margin(block, verts, params).sign_().clamp_(min=0).sum(dim=1)
+            w = work if len(block) == len(work[0]) else [b[:len(block)] for b in work]
+            # (m > 0) as floats: a float sum of ones, exact below 2^24 vertices
+            out[s:s + step] = margin(block, verts, params, w).gt_(0).sum(dim=1)
         else:
             out[s:s + step] = test(block, verts, params).sum(dim=1)
     return out
@@ -315,14 +363,137 @@ def _numpy(a, dtype=None) -> np.ndarray:
     return a if dtype is None else a.astype(dtype, copy=False)
 
 
-def _best_exact(test: InlierTest, seeds: VertexSet, cand: torch.Tensor, pool: VertexSet,
-                params: GroupingParams) -> int:
-    counts = count_inliers(test, seeds.take(cand), pool, params)
-    return int(cand[int(torch.argmax(counts))])  # argmax: first of equal counts
+class _Scorer:
+    """Inlier counts of one plane's hypotheses (``seeds``) on vertex sets, for
+    :func:`select_hypothesis`.
+
+    For the built-in tests the seed-side terms of the margins (normal, offset ``d_s``, embedding,
+    ``|e_s|^2``) are packed once per plane into (H, K) rows, and a stage's survivors are one row
+    gather; the per-block work is then the same float operations as the margin functions (so the
+    same counts and masks) with far fewer tensor calls, which dominate on CPU at these sizes, in
+    the workspace's buffers. Other tests go through :func:`count_inliers` and the test itself."""
+
+    def __init__(self, test: InlierTest, seeds: VertexSet, params: GroupingParams,
+                 workspace: _Workspace):
+        self.test, self.seeds, self.params, self.workspace = test, seeds, params, workspace
+        self.kind = ("embedding" if test is embedding_inliers
+                     else "geometry" if test is geometry_inliers else None)
+        self.rows = None
+        # 0-dim tensors for the one-pass ``c - x`` (see _rsub_)
+        self.r_d = torch.tensor(params.distance_threshold ** 2, dtype=torch.float32)
+        self.r_e = torch.tensor(params.embedding_radius ** 2, dtype=torch.float32)
+        if self.kind == "embedding" and seeds.dim == 0:
+            raise ValueError("the embedding inlier test needs per-vertex embeddings")
+        if self.kind is not None:
+            n = seeds.normals
+            cols = [n, -(n * seeds.points).sum(dim=1, keepdim=True)]
+            if self.kind == "embedding":
+                cols += [seeds.embeddings, seeds.embeddings_sq[:, None]]
+            self.rows = torch.cat(cols, dim=1).contiguous()
+
+    def _margin(self, blk: torch.Tensor, verts: VertexSet, work: list[torch.Tensor]
+                ) -> torch.Tensor:
+        """(m,V) float margin (> 0 = inlier) of the hypotheses ``blk`` (rows), in ``work[0]``:
+        the float operations of _distance_margin, _embedding_margin and _normal_margin."""
+        p, dim = self.params, verts.dim
+        a, e, b = work
+        n = blk[:, 0:3]
+        torch.addmm(blk[:, 3:4], n, verts.points_t, out=a)
+        torch.sub(self.r_d, a.mul_(a), out=a)
+        if self.kind == "embedding":
+            if dim == 0 or dim + 5 != blk.shape[1]:
+                raise ValueError("the embedding inlier test needs per-vertex embeddings")
+            torch.addmm(blk[:, 4 + dim:5 + dim], blk[:, 4:4 + dim], verts.embeddings_t,
+                        alpha=-2.0, out=e)
+            torch.sub(self.r_e, e.add_(verts.embeddings_sq[None, :]), out=e)
+            torch.minimum(a, e, out=a)
+            t = p.embedding_normal_threshold
+        else:
+            t = p.normal_threshold
+        if t > 0:
+            torch.mm(n, verts.normals_t, out=b)
+            torch.minimum(a, b.mul_(b).sub_(t * t), out=a)
+        return a
+
+    def _row_counts(self, rows: torch.Tensor, verts: VertexSet) -> torch.Tensor:
+        h, v = rows.shape[0], len(verts)
+        out = torch.zeros(h, dtype=torch.int64, device=rows.device)
+        if h == 0 or v == 0:
+            return out
+        step = _hypothesis_chunk(v, self.params.chunk_elems, h)
+        work = self.workspace.blocks(3, min(step, h), v, verts.data_t.device)
+        for s in range(0, h, step):
+            blk = rows[s:s + step]
+            w = work if len(blk) == len(work[0]) else [x[:len(blk)] for x in work]
+            # (m > 0) as floats: a float sum of ones, exact below 2^24 vertices
+            out[s:s + step] = self._margin(blk, verts, w).gt_(0).sum(dim=1)
+        return out
+
+    def counts(self, cand: torch.Tensor | None, verts: VertexSet) -> torch.Tensor:
+        """(h,) int64 inlier counts on ``verts`` of the hypotheses ``cand`` (None: all)."""
+        if self.rows is None:
+            seeds = self.seeds if cand is None else self.seeds.take(cand)
+            return count_inliers(self.test, seeds, verts, self.params, workspace=self.workspace)
+        return self._row_counts(self.rows if cand is None else self.rows.index_select(0, cand),
+                                verts)
+
+    def inliers(self, i: int, pool: VertexSet) -> torch.Tensor:
+        """(V,) bool inlier mask of hypothesis ``i`` over ``pool``."""
+        if self.rows is None:
+            return self.test(self.seeds.take(slice(i, i + 1)), pool, self.params)[0]
+        work = self.workspace.blocks(3, 1, len(pool), pool.data_t.device)
+        return self._margin(self.rows[i:i + 1], pool, work)[0] > 0
+
+    def _banded_counts(self, rows: torch.Tensor, pool: VertexSet) -> torch.Tensor:
+        """Exact counts of the embedding test's ``rows`` on ``pool``, each hypothesis scored only
+        on the vertices that can be its inliers along one embedding coordinate.
+
+        The pool is sorted by its widest embedding coordinate ``c`` and the hypotheses are cut
+        into bands of ``r_e`` along it; a band is scored on the slice of the pool within
+        ``r_e + eps`` of it. A vertex outside has ``||e - e_s|| > r_e + eps``, so its float margin
+        (rounding errors far below ``eps``) is negative: it is no inlier, and the counts equal
+        the full ones."""
+        e_t = pool.embeddings_t
+        c = int(torch.argmax(e_t.amax(dim=1) - e_t.amin(dim=1)))
+        radius = self.params.embedding_radius
+        eps = 1e-2 * max(radius, 1.0) + 1e-4 * float(e_t.abs().max()) ** 2
+        order = torch.argsort(e_t[c], stable=True)
+        ordered = pool.take(order)
+        keys = ordered.embeddings_t[c].contiguous()
+        hkey = rows[:, 4 + c]
+        horder = torch.argsort(hkey, stable=True)
+        hs = hkey.index_select(0, horder).contiguous()
+        out = torch.empty(len(rows), dtype=torch.int64, device=rows.device)
+        start, h = 0, len(rows)
+        while start < h:
+            lo = float(hs[start])
+            end = int(torch.searchsorted(hs, torch.tensor(lo + radius), right=True))
+            end = max(end, start + 1)
+            hi = float(hs[end - 1])
+            v0 = int(torch.searchsorted(keys, torch.tensor(lo - radius - eps)))
+            v1 = int(torch.searchsorted(keys, torch.tensor(hi + radius + eps), right=True))
+            band = horder[start:end]
+            out[band] = self._row_counts(rows.index_select(0, band), ordered.take(slice(v0, v1)))
+            start = end
+        return out
+
+    def best(self, cand: torch.Tensor | None, pool: VertexSet) -> int:
+        """The hypothesis (index into seeds) of ``cand`` (None: all) with the most inliers in
+        ``pool``; the first of equal counts. All hypotheses: seeds drawn twice (with
+        replacement, about a tenth of them late in the loop) are counted once, and the embedding
+        test counts in bands (:meth:`_banded_counts`)."""
+        if cand is None and self.rows is not None:
+            uniq, inverse = torch.unique(self.rows, dim=0, return_inverse=True)
+            counts = (self._banded_counts(uniq, pool) if self.kind == "embedding"
+                      else self._row_counts(uniq, pool))
+            return int(torch.argmax(counts[inverse]))
+        i = int(torch.argmax(self.counts(cand, pool)))
+        return i if cand is None else int(cand[i])
 
 
 def select_hypothesis(test: InlierTest, seeds: VertexSet, pool: VertexSet, params: GroupingParams,
-                      generator: torch.Generator) -> tuple[int, torch.Tensor]:
+                      generator: torch.Generator, workspace: _Workspace | None = None
+                      ) -> tuple[int, torch.Tensor]:
     """Pick the hypothesis with the most inliers: ``(index into seeds, inlier mask over pool)``.
 
     Successive scoring (``params.score_stages``): each stage ``(samples, keep)`` scores the
@@ -330,30 +501,36 @@ def select_hypothesis(test: InlierTest, seeds: VertexSet, pool: VertexSet, param
     (stable order: ties go to the earlier hypothesis). A stage whose ``samples`` reaches
     ``len(pool)`` scores exactly on the whole pool and decides. Several survivors after the last
     stage are scored exactly. If the chosen one has fewer than ``min_inliers`` inliers, every
-    hypothesis is scored exactly before giving up, so the stop test is the paper's.
+    hypothesis is scored exactly before giving up, so the stop test is the paper's. ``workspace``:
+    buffers reused between calls (:class:`_Workspace`; one per call when None).
     """
+    scorer = _Scorer(test, seeds, params, workspace or _Workspace())
     r = len(pool)
     device = pool.points.device
-    cand = torch.arange(len(seeds), device=device)
+    cand = None  # None: all hypotheses, in order
     exact_all = False
     best = None
     for samples, keep in params.score_stages:
         if samples >= r:
-            best = _best_exact(test, seeds, cand, pool, params)
-            exact_all = len(cand) == len(seeds)
+            best = scorer.best(cand, pool)
+            exact_all = cand is None or len(cand) == len(seeds)
             break
-        if len(cand) <= 1:
+        if cand is not None and len(cand) <= 1:
             break
         idx = torch.randint(r, (int(samples),), generator=generator).to(device)
-        counts = count_inliers(test, seeds.take(cand), pool.take(idx), params)
-        cand = cand[torch.sort(counts, descending=True, stable=True).indices[:max(1, int(keep))]]
+        counts = scorer.counts(cand, pool.take(idx))
+        order = torch.sort(counts, descending=True, stable=True).indices[:max(1, int(keep))]
+        cand = order if cand is None else cand[order]
     if best is None:
-        best = int(cand[0]) if len(cand) == 1 else _best_exact(test, seeds, cand, pool, params)
-        exact_all = len(cand) == len(seeds)
-    inl = test(seeds.take(slice(best, best + 1)), pool, params)[0]
+        if cand is None:
+            best, exact_all = scorer.best(None, pool), True
+        else:
+            best = int(cand[0]) if len(cand) == 1 else scorer.best(cand, pool)
+            exact_all = len(cand) == len(seeds)
+    inl = scorer.inliers(best, pool)
     if not exact_all and int(inl.sum()) < params.min_inliers:
-        best = _best_exact(test, seeds, torch.arange(len(seeds), device=device), pool, params)
-        inl = test(seeds.take(slice(best, best + 1)), pool, params)[0]
+        best = scorer.best(None, pool)
+        inl = scorer.inliers(best, pool)
     return best, inl
 
 
@@ -408,13 +585,14 @@ def _ransac_loop(test: InlierTest, pool: VertexSet, remaining: torch.Tensor, lab
     num = len(labels)
     n_hyp = int(params.hypotheses)
     device = pool.points_t.device
+    workspace = _Workspace()
     for k in range(int(params.max_planes)):
         r = remaining.shape[0]
         if r < params.min_inliers or r == 0:
             break
         seed_idx = torch.randint(r, (n_hyp,), generator=generator).to(device)
         seeds = pool.take(seed_idx)
-        best, inl = select_hypothesis(test, seeds, pool, params, generator)
+        best, inl = select_hypothesis(test, seeds, pool, params, generator, workspace)
         best_count = int(inl.sum())
         if best_count < params.min_inliers:
             break

@@ -215,6 +215,40 @@ def test_chunked_evaluation_identical(room):
                        full.sum(dim=1))
 
 
+def test_scorer_counts_equal_the_inlier_tests():
+    """The RANSAC's packed-seed scorer (with its workspace, the duplicate-seed and banded exact
+    counts) gives the inlier tests' own masks and counts, hypothesis by hypothesis; random data
+    with many vertices near every threshold (normals near 0.6/0.8, distances near 10 cm,
+    embeddings near the radius) and wide embeddings, so that the bands leave vertices out."""
+    from core.planes.grouping import _Scorer, _Workspace
+
+    gen = torch.Generator().manual_seed(3)
+    n = 3000
+    pts = torch.rand(n, 3, generator=gen) * torch.tensor([4.0, 3.0, 0.3])
+    nrm = torch.nn.functional.normalize(torch.randn(n, 3, generator=gen) * 0.4
+                                        + torch.tensor([0.0, 0.0, 1.0]), dim=1)
+    emb = torch.rand(n, 3, generator=gen) * torch.tensor([6.0, 1.0, 1.0]) - 3.0
+    verts = VertexSet(pts - pts.mean(dim=0), nrm, emb)
+    seed_idx = torch.randint(n, (700,), generator=gen)  # with repeats, as in the RANSAC
+    seeds = verts.take(seed_idx)
+    for test, params in ((embedding_inliers, GroupingParams(embedding_normal_threshold=0.6)),
+                         (embedding_inliers, GroupingParams(embedding_radius=0.7)),
+                         (geometry_inliers, GroupingParams(chunk_elems=5000))):
+        mask = test(seeds, verts, params)
+        full = mask.sum(dim=1)
+        scorer = _Scorer(test, seeds, params, _Workspace())
+        assert torch.equal(scorer.counts(None, verts), full)
+        cand = torch.tensor([5, 1, 600, 5])
+        assert torch.equal(scorer.counts(cand, verts), full[cand])
+        for i in (0, 17, 699):
+            assert torch.equal(scorer.inliers(i, verts), mask[i])
+        assert scorer.best(None, verts) == int(torch.argmax(full))
+        if test is embedding_inliers:
+            banded = scorer._banded_counts(scorer.rows, verts)
+            assert torch.equal(banded, full)
+            assert full.max() > 0
+
+
 def test_embedding_room_separates_poster(room_with_poster):
     m = room_with_poster
     labels = group_planes(m["points"], m["normals"], m["edges"], method="embedding",
