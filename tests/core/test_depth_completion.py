@@ -106,7 +106,11 @@ def test_sources_mark_every_pixel(scene, completed):
     _, _, _, _, stereo = scene
     s = completed.source
     assert set(np.unique(s)) <= {NONE, STEREO, COMPLETED}
-    assert np.array_equal(s == STEREO, stereo.depths > 0)
+    # stereo stays stereo unless off every plane of a segment its planes explain (dropped)
+    assert not ((s == STEREO) & (stereo.depths <= 0)).any()
+    assert (s == STEREO).sum() > 0.9 * (stereo.depths > 0).sum()
+    kept = complete(scene, drop_off_plane_share=0.0)
+    assert np.array_equal(kept.source == STEREO, stereo.depths > 0)
     assert np.array_equal(s != NONE, completed.depths > 0)
     # stereo pixels that are plane inliers move onto the plane (snap_stereo), within the inlier
     # tolerance; without snapping they keep their stereo depth
@@ -115,7 +119,32 @@ def test_sources_mark_every_pixel(scene, completed):
     tol = CompletionParams().inlier_rel_depth
     assert moved.max() < tol * 1.01 and (moved > 0).mean() > 0.3
     plain = complete(scene, snap_stereo=False)
-    assert np.array_equal(plain.depths[plain.source == STEREO], stereo.depths[st])
+    plain_st = plain.source == STEREO
+    assert np.array_equal(plain.depths[plain_st], stereo.depths[plain_st])
+
+
+def test_off_plane_stereo_is_dropped_and_filled_from_the_plane(scene, completed):
+    """Stereo pixels pushed 6-12% off the floor (a blob, as the matching window smears depth
+    across an edge) are no longer stereo; what fills them lies closer to the floor."""
+    colors, gt, P, Ks, stereo = scene
+    depths = stereo.depths.copy()
+    blob = np.zeros(depths.shape, bool)
+    blob[:, 89:93, 40:48] = True  # floor rows of every keyframe, under min_inliers pixels
+    blob &= depths > 0
+    assert blob.sum() > 80
+    rng = np.random.default_rng(0)  # 6-12% off, either way: no plane fits them
+    depths[blob] *= 1 + rng.choice([-1, 1], blob.sum()) * rng.uniform(0.06, 0.12, blob.sum())
+    out = complete_depths(depths, lambda i: colors[i], Ks, P, neighbours(P, Ks), (0.25, 5.0),
+                          CompletionParams())
+    assert (out.source[blob] == STEREO).mean() < 0.3  # a few fall into some plane's 3% band
+    filled = blob & (out.source == COMPLETED)
+    assert filled.sum() > 0.5 * blob.sum()
+    fill_err = np.median(np.abs(out.depths[filled] - gt[filled]) / gt[filled])
+    blob_err = np.median(np.abs(depths[filled] - gt[filled]) / gt[filled])
+    assert fill_err < 0.04 and fill_err < 0.5 * blob_err
+    off = complete_depths(depths, lambda i: colors[i], Ks, P, neighbours(P, Ks), (0.25, 5.0),
+                          CompletionParams(drop_off_plane_share=0.0))
+    assert (off.source[blob] == STEREO).all()  # without the rule they stay, 6-12% off
 
 
 def test_segments_in_a_second_thread_give_the_same_depth(scene, completed):
@@ -128,8 +157,11 @@ def test_segments_in_a_second_thread_give_the_same_depth(scene, completed):
 def test_off_by_spread_or_support_means_no_fill(scene):
     # a spread over 100% of the region or a support of more pixels than an image has: no fill
     # (the propagation round also puts the neighbours' depth on this view's planes, whatever
-    # the spread: without planes at all it has nothing to keep)
-    for kw in ({"min_spread": 1.01, "propagate_rounds": 0}, {"min_inliers": SIZE[0] * SIZE[1]}):
+    # the spread: without planes at all it has nothing to keep; the dropped off-plane stereo
+    # pixels and the few holes of a segment with under min_unconfident of them lie among their
+    # plane's inliers, so they may pass any spread)
+    for kw in ({"min_spread": 1.01, "propagate_rounds": 0, "drop_off_plane_share": 0.0,
+                "planes_in_every_segment": False}, {"min_inliers": SIZE[0] * SIZE[1]}):
         out = complete(scene, **kw)
         assert (out.source == COMPLETED).sum() == 0
 

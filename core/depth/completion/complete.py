@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -44,18 +44,39 @@ def plane_fills(seg: np.ndarray, depth: np.ndarray, K: np.ndarray,
                 rng: np.random.Generator, snap: bool = False) -> tuple:
     """One keyframe's (fill depth, fill plane id) before the multi-view checks, from its colour
     segments ``seg`` and the depth ``depth`` supporting the planes (0 where none); with
-    ``snap`` also the supporting depth moved onto its planes (:func:`snapped`)."""
+    ``snap`` also the supporting depth moved onto its planes (:func:`snapped`) and the (H, W)
+    mask of the supporting pixels dropped as off-plane (:func:`off_plane`), which the fill
+    covers as if they had no depth."""
     n_seg = int(seg.max()) + 1
     todo = np.bincount(seg[depth <= 0], minlength=n_seg) >= params.min_unconfident
+    if params.planes_in_every_segment:
+        todo[:] = True
     conf = np.flatnonzero((depth > 0) & todo[seg])
     w = depth.shape[1]
     planes = fit_segment_planes(seg.ravel()[conf], (conf % w).astype(float),
                                 (conf // w).astype(float), depth.ravel()[conf].astype(float),
                                 n_seg, params, rng)
+    dropped = np.zeros(depth.shape, bool)
+    if params.drop_off_plane_share > 0:
+        out = off_plane(seg.ravel()[conf], planes.point_plane, n_seg,
+                        params.drop_off_plane_share)
+        dropped.ravel()[conf[out]] = True
+        conf, planes = conf[~out], replace(planes, point_plane=planes.point_plane[~out])
+        depth = np.where(dropped, 0, depth)
     fill, owner = fill_keyframe(depth, seg, planes, conf, K, depth_range, params)
     if not snap:
         return fill, owner
-    return fill, owner, snapped(planes, conf, depth.shape)
+    return fill, owner, snapped(planes, conf, depth.shape), dropped
+
+
+def off_plane(seg: np.ndarray, point_plane: np.ndarray, n_seg: int, share: float) -> np.ndarray:
+    """(N,) True for the supporting pixels (segment ``seg``, plane ``point_plane``, -1 none)
+    that are inliers of no plane of a segment whose planes hold at least ``share`` of its
+    supporting pixels: in a segment its planes explain, such depth is stereo error (mostly the
+    matching window's smear across a depth edge or crease), not another surface."""
+    inliers = np.bincount(seg, weights=point_plane >= 0, minlength=n_seg)
+    explained = inliers >= share * np.maximum(np.bincount(seg, minlength=n_seg), 1)
+    return (point_plane < 0) & explained[seg]
 
 
 def snapped(planes: SegmentPlanes, conf: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -107,7 +128,7 @@ def complete_depths(depths: np.ndarray, color: Callable[[int], np.ndarray], Ks: 
             f"{need / 2**30:.2f} GiB, over the {memory_budget_bytes / 2**30:.2f} GiB budget; "
             "lower --max-keyframes or --mvs-width, or use --depth-completion off")
     t0, c0 = time.perf_counter(), time.process_time()
-    depths = depths.copy() if p.snap_stereo else depths
+    depths = depths.copy() if p.snap_stereo or p.drop_off_plane_share > 0 else depths
     segs = np.zeros(depths.shape, np.int32)
     fills = np.zeros_like(depths, dtype=np.float32)
     owner = np.full(depths.shape, -1, np.int32)
@@ -123,10 +144,11 @@ def complete_depths(depths: np.ndarray, color: Callable[[int], np.ndarray], Ks: 
             segs[i] = ahead.result() if ahead is not None else segment(i)
             if pool is not None and i + 1 < R:
                 ahead = pool.submit(segment, i + 1)
-            fills[i], owner[i], on_plane = plane_fills(segs[i], depths[i], Ks[i], depth_range,
-                                                       p, rng, True)
+            fills[i], owner[i], on_plane, dropped = plane_fills(segs[i], depths[i], Ks[i],
+                                                                depth_range, p, rng, True)
             if p.snap_stereo:  # stereo pixels that are plane inliers take the plane's depth
                 depths[i] = np.where(on_plane > 0, on_plane, depths[i])
+            depths[i][dropped] = 0  # off-plane stereo: filled (and checked) like a hole
             if progress is not None:
                 progress((i + 1) / (2 * R), f"planar completion {i + 1}/{R}")
     finally:
@@ -168,7 +190,8 @@ def propagate(segs, stereo, fills, Ks, poses, neighbours, depth_range, p: Comple
                                            empty.shape), 0)
         seen = behind_removed(seen, completed[i], p.free_space_rel)
         support = np.where(stereo[i] > 0, stereo[i], seen)
-        fill, own, on_plane = plane_fills(segs[i], support, Ks[i], depth_range, p, rng, True)
+        fill, own, on_plane, _ = plane_fills(segs[i], support, Ks[i], depth_range, p, rng,
+                                             True)
         # The neighbours' depth lands on rounded pixels: on a plane, the plane's depth there;
         # off every plane it is kept only with propagate_keep_seen.
         seen = np.where(on_plane > 0, on_plane, seen if p.propagate_keep_seen else 0)

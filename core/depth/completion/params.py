@@ -41,6 +41,13 @@ class CompletionParams:
     propagate_rounds: int = 1
     # Confident stereo pixels that are inliers of a plane of their segment take its depth.
     snap_stereo: bool = True
+    # Planes in every segment, also those with under min_unconfident pixels to fill (their
+    # stereo is snapped and its off-plane pixels dropped too).
+    planes_in_every_segment: bool = True
+    # Confident stereo pixels that are inliers of no plane of a segment whose planes hold at
+    # least this share of its confident pixels are dropped and filled like unconfident ones
+    # (0: off); docs/METHOD.md, Planar completion.
+    drop_off_plane_share: float = 0.7
     propagate_keep_seen: bool = False  # keep the neighbours' depth off every plane too
     seed: int = 0
     # The next keyframe's colour segments computed in a second thread during this one's fills
