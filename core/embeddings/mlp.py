@@ -271,6 +271,53 @@ def anchor_push_pull_loss(e: torch.Tensor, pull: torch.Tensor, push: torch.Tenso
     return (d * pull).sum() / max(n_pull, 1.0) + (h * push).sum() / max(n_push, 1.0)
 
 
+class Adam:
+    """Adam with PyTorch's defaults (betas 0.9, 0.999, eps 1e-8, no weight decay): the same
+    float operations, in the same order, as ``torch.optim.Adam``'s single-tensor CPU path, so the
+    same weights bit for bit (tests/core/test_embedding_mlp.py compares them).
+
+    Why not ``torch.optim.Adam``: its first ``step`` imports ``torch._dynamo`` (and with it sympy
+    and the inductor), 1-3 s of a process's time on these CPUs, paid by every offline run in its
+    embeddings stage, for an update that is five element-wise calls per parameter."""
+
+    def __init__(self, params, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8):
+        self.params = [q for q in params if q.requires_grad]
+        self.lr, (self.beta1, self.beta2), self.eps = float(lr), betas, float(eps)
+        self.exp_avg = [torch.zeros_like(q, memory_format=torch.preserve_format)
+                        for q in self.params]
+        self.exp_avg_sq = [torch.zeros_like(q, memory_format=torch.preserve_format)
+                           for q in self.params]
+        # per parameter, as torch keeps one float32 step tensor each
+        self.steps = [0.0] * len(self.params)
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        for q in self.params:
+            if set_to_none:
+                q.grad = None
+            elif q.grad is not None:
+                q.grad.zero_()
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """One update of every parameter that has a gradient."""
+        b1, b2, lr, eps = self.beta1, self.beta2, self.lr, self.eps
+        for i, q in enumerate(self.params):
+            g = q.grad
+            if g is None:
+                continue
+            self.steps[i] += 1.0
+            step = self.steps[i]
+            m, v = self.exp_avg[i], self.exp_avg_sq[i]
+            m.lerp_(g, 1 - b1)
+            v.mul_(b2).addcmul_(g, g, value=1 - b2)
+            bias_correction1 = 1 - b1 ** step
+            bias_correction2 = 1 - b2 ** step
+            step_size = lr / bias_correction1
+            denom = (v.sqrt() / bias_correction2 ** 0.5).add_(eps)
+            q.addcdiv_(m, denom, value=-step_size)
+
+
 @dataclass
 class KeyframeSamples:
     """One keyframe's training pixels: world points (N,3), cue embeddings (N,D), camera normals
@@ -295,7 +342,7 @@ class EmbeddingTrainer:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(p.seed)
             self.model = EmbeddingMLP(p).to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.lr)
+        self.optimizer = Adam(self.model.parameters(), lr=p.lr)
         self.generator = torch.Generator().manual_seed(p.seed)
         self._pool_rng = np.random.default_rng(p.seed)
         self.offsets: list[int] = []
@@ -484,6 +531,7 @@ def online_iterations(num_keyframes: int, params: MLPParams | None = None) -> tu
 
 
 __all__ = [
+    "Adam",
     "EmbeddingMLP",
     "EmbeddingTrainer",
     "HarmonicEncoding",

@@ -241,3 +241,43 @@ def test_in_place_relus_train_the_same_weights_as_out_of_place_ones():
     trainers[0].step(1)  # training on does not move the snapshot
     assert np.array_equal(trainers[1].embed(floor), trainers[0].embed(floor, snap))
     assert not np.array_equal(trainers[0].embed(floor), trainers[0].embed(floor, snap))
+
+
+def test_own_adam_trains_the_weights_of_torch_adam():
+    """The trainer's Adam (core.embeddings.mlp.Adam) gives torch.optim.Adam's weights bit for
+    bit, after 20 iterations of the offline schedule, and so do the embeddings."""
+    params = MLPParams(offline_iterations=20, offline_frames=4, pixels_per_frame=200, seed=2,
+                       num_threads=1)
+    ours = fit_offline(two_plane_frames(), params)
+    ref = EmbeddingTrainer(params)
+    ref.optimizer = torch.optim.Adam(ref.model.parameters(), lr=params.lr)
+    for f in two_plane_frames():
+        ref.add_keyframe(f.points, f.embeddings, f.normals)
+    n = ref.num_keyframes
+    for _ in range(params.offline_iterations):
+        ref.step_on(torch.sort(torch.randperm(n, generator=ref.generator)[:4]).values)
+    a, b = ours.model.state_dict(), ref.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    floor, _wall = fresh_points()
+    assert np.array_equal(ours.embed(floor), ref.embed(floor))
+    assert ours.iterations == ref.iterations == 20
+
+
+def test_fitting_does_not_import_torch_dynamo():
+    """torch.optim's first step imports torch._dynamo (seconds on a small CPU); the trainer's
+    own Adam does not, checked in a fresh interpreter."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys, numpy as np\n"
+            "from core.embeddings.mlp import MLPParams, fit_offline, KeyframeSamples\n"
+            "g = np.random.default_rng(0)\n"
+            "f = [KeyframeSamples(g.uniform(0, 1, (500, 3)).astype(np.float32),\n"
+            "                     g.uniform(0, 1, (500, 3)).astype(np.float32),\n"
+            "                     np.tile(np.float32([0, 0, 1]), (500, 1))) for _ in range(3)]\n"
+            "t = fit_offline(f, MLPParams(offline_iterations=3, pixels_per_frame=100))\n"
+            "print(t.iterations, 'torch._dynamo' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[2])
+    assert out.stdout.split() == ["3", "False"]
