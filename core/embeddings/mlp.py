@@ -328,6 +328,17 @@ class KeyframeSamples:
     normals: np.ndarray
 
 
+def _usable_pixels(pts: np.ndarray, emb: np.ndarray, nrm: np.ndarray) -> np.ndarray:
+    """(N,) bool: finite point and cue embedding, non-zero normal (``sum |n| > 0``). Column by
+    column: numpy's reductions along a short last axis are several times slower."""
+    fin_p, fin_e, mag = np.isfinite(pts), np.isfinite(emb), np.abs(nrm)
+    keep = fin_p[:, 0] & fin_p[:, 1] & fin_p[:, 2]
+    for j in range(emb.shape[1]):
+        keep &= fin_e[:, j]
+    keep &= (mag[:, 0] + mag[:, 1] + mag[:, 2]) > 0
+    return keep
+
+
 class EmbeddingTrainer:
     """The per-scene MLP, its optimiser and its keyframe buffer.
 
@@ -371,11 +382,14 @@ class EmbeddingTrainer:
             self._dim = emb.shape[1]
         elif emb.shape[1] != self._dim:
             raise ValueError(f"cue embeddings must have {self._dim} channels, got {emb.shape[1]}")
-        keep = np.isfinite(pts).all(1) & np.isfinite(emb).all(1) & (np.abs(nrm).sum(1) > 0)
-        pts, emb, nrm = pts[keep], emb[keep], nrm[keep]
+        keep = _usable_pixels(pts, emb, nrm)
+        if not keep.all():  # training_samples passes usable pixels only: usually nothing to drop
+            pts, emb, nrm = pts[keep], emb[keep], nrm[keep]
         cap = self.params.pool_per_frame
         if cap is not None and len(pts) > cap:
-            sel = np.sort(self._pool_rng.choice(len(pts), cap, replace=False))
+            chosen = np.zeros(len(pts), bool)  # the draw in increasing order, in O(pixels)
+            chosen[self._pool_rng.choice(len(pts), cap, replace=False)] = True
+            sel = np.flatnonzero(chosen)
             pts, emb, nrm = pts[sel], emb[sel], nrm[sel]
         rows = torch.from_numpy(np.concatenate([pts, emb, nrm], axis=1))
         need = self._size + len(rows)

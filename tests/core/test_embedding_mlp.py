@@ -281,3 +281,33 @@ def test_fitting_does_not_import_torch_dynamo():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=Path(__file__).resolve().parents[2])
     assert out.stdout.split() == ["3", "False"]
+
+
+def test_buffered_pixels_are_the_usable_ones_and_the_seeded_draw():
+    """add_keyframe keeps the pixels with a finite point and cue and a non-zero normal, and of
+    more than ``pool_per_frame`` the seeded draw in increasing order: the rows equal the plain
+    numpy formula's (reductions along axis 1, np.sort of the draw)."""
+    g = np.random.default_rng(7)
+    n = 3000
+    pts = g.uniform(-2, 2, (n, 3)).astype(np.float32)
+    emb = g.uniform(0, 1, (n, 4)).astype(np.float32)
+    nrm = g.normal(size=(n, 3)).astype(np.float32)
+    pts[g.integers(0, n, 40), g.integers(0, 3, 40)] = np.nan
+    emb[g.integers(0, n, 40), g.integers(0, 4, 40)] = np.inf
+    nrm[g.integers(0, n, 40)] = 0.0
+    nrm[g.integers(0, n, 10), 1] = np.nan
+    for cap in (1000, None):
+        trainer = EmbeddingTrainer(MLPParams(pool_per_frame=cap, seed=11))
+        trainer.add_keyframe(pts, emb, nrm)
+        keep = np.isfinite(pts).all(1) & np.isfinite(emb).all(1) & (np.abs(nrm).sum(1) > 0)
+        assert 0 < keep.sum() < n
+        p, e, m = pts[keep], emb[keep], nrm[keep]
+        if cap is not None:
+            sel = np.sort(np.random.default_rng(11).choice(len(p), cap, replace=False))
+            p, e, m = p[sel], e[sel], m[sel]
+        rows = trainer._buf[:trainer.counts[0]].numpy()
+        assert np.array_equal(rows, np.concatenate([p, e, m], axis=1))
+    clean = EmbeddingTrainer(MLPParams(pool_per_frame=None))
+    clean.add_keyframe(pts[:5], emb[:5], np.ones((5, 3), np.float32))
+    assert clean.counts == [5 - int((~np.isfinite(pts[:5]).all(1)
+                                     | ~np.isfinite(emb[:5]).all(1)).sum())]
