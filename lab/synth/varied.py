@@ -51,7 +51,8 @@ def wall_material(b: B.SceneBuilder, rng: np.random.Generator, color, seed: int)
 
 def cabinet_row(b: B.SceneBuilder, rng: np.random.Generator, body_mats, face_mat) -> bool:
     """Two touching cabinets of one height against a wall, each its own top plane; their bodies
-    may differ in colour (a colour boundary runs between the tops) or not (only the crease)."""
+    may differ in colour (a colour boundary runs between the tops) or not (then nothing does:
+    the tops are flush, with no crease; only the front panels' 2 cm gap shows)."""
     w1, w2 = rng.uniform(0.5, 1.0), rng.uniform(0.5, 1.0)
     d, h = rng.uniform(0.4, 0.6), rng.uniform(0.7, 0.95)
     f = B._against_wall(b, rng, w1 + w2, d, h)
