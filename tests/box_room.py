@@ -26,6 +26,7 @@ K = np.array([[120.0, 0, 79.5], [0, 120.0, 59.5], [0, 0, 1]])
 
 def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Camera-to-world pose (OpenCV axes) at ``eye`` looking at ``target`` with z up."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
     z = target - eye
     z /= np.linalg.norm(z)
     x = np.cross(z, [0, 0, 1.0])

@@ -21,6 +21,7 @@ from core.planes.appearance import (
     vertex_colors,
 )
 from core.planes.grouping import GroupingParams, group_planes
+from tests.box_room import look_at
 from tests.meshes import grid
 
 SIZE = (160, 120)
@@ -35,18 +36,6 @@ class Views:
     depths: np.ndarray
     Ks: np.ndarray
     poses: np.ndarray
-
-
-def look_at(eye, target=(2.0, 1.5, 0.0)) -> np.ndarray:
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    pose = np.eye(4)
-    pose[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-    pose[:3, 3] = eye
-    return pose
 
 
 def floor_color(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -66,7 +55,7 @@ def render(box=None):
     rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
     depths, images, poses = [], [], []
     for eye in EYES:
-        pose = look_at(eye)
+        pose = look_at(eye, (2.0, 1.5, 0.0))
         d = rays @ pose[:3, :3].T
         o = pose[:3, 3]
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -14,6 +14,7 @@ import numpy as np
 from core.fusion.meshing import mesh_edges
 from core.planes.grouping import GroupingParams, group_planes
 from core.planes.occlusion import JoinParams, join_occluded_parts, seen_empty
+from tests.box_room import look_at
 from tests.meshes import grid
 
 SIZE = (160, 120)
@@ -26,18 +27,6 @@ class Views:
     depths: np.ndarray
     Ks: np.ndarray
     poses: np.ndarray
-
-
-def look_at(eye, target) -> np.ndarray:
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    pose = np.eye(4)
-    pose[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-    pose[:3, 3] = eye
-    return pose
 
 
 def box_hit(o, d, lo, hi) -> np.ndarray:
