@@ -114,6 +114,24 @@ def test_confidence_masks_textureless_and_wrong_depth(scene, result):
     assert np.array_equal(result.depths > 0, result.mask)
 
 
+def _crease_error(scene, res, refs=(2, 3, 4)) -> float:
+    """Median relative error of the confident depth within 4 px of the wall-floor crease."""
+    gt, flat = _regions(scene, refs)
+    floor = (gt < WALL_Z - 1e-3).astype(np.uint8)
+    near = np.stack([cv2.dilate(f, np.ones((9, 9), np.uint8)) != cv2.erode(f, np.ones((9, 9),
+                     np.uint8)) for f in floor]) & ~flat & res.mask
+    assert near.sum() > 200
+    return float(np.median(np.abs(res.raw[near] - gt[near]) / gt[near]))
+
+
+def test_fine_windows_smear_less_across_a_crease(scene, result):
+    # The refinement's small windows (fine_ncc_radius, fine_guide_radius) against the coarse
+    # sweep's sizes at full resolution: the depth next to the wall-floor crease is closer.
+    wide = run(scene, fine_ncc_radius=4, fine_guide_radius=9)
+    small, large = _crease_error(scene, result), _crease_error(scene, wide)
+    assert small < 0.8 * large
+
+
 def test_geometric_consistency_removes_depth_no_neighbour_confirms(scene):
     strict = run(scene, consistency_min=1, consistency_rel_depth=1e-6)
     assert strict.mask.sum() < 0.2 * strict.confident.sum()
