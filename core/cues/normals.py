@@ -23,13 +23,28 @@ import numpy as np
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(H, W, 3) float32 camera-frame points of ``depth`` (metres, 0 = invalid -> the origin)."""
     depth = np.asarray(depth, dtype=np.float32)
+    return np.stack(_xyz(depth, K), axis=-1)
+
+
+def _xyz(depth: np.ndarray, K: np.ndarray) -> list[np.ndarray]:
+    """The x, y, z planes of :func:`backproject` (float32 ``depth``)."""
     h, w = depth.shape
     K = np.asarray(K, dtype=np.float64)
     u = (np.arange(w, dtype=np.float64) - K[0, 2]) / K[0, 0]
     v = (np.arange(h, dtype=np.float64) - K[1, 2]) / K[1, 1]
     x = depth * u[None, :].astype(np.float32)
     y = depth * v[:, None].astype(np.float32)
-    return np.stack([x, y, depth], axis=-1)
+    return [x, y, depth]
+
+
+def weighted_points(depth: np.ndarray, K: np.ndarray):
+    """What :func:`normals_from_depth` needs of ``depth`` whatever its window: ``(valid, weight,
+    [x, y, z] * weight)`` (float64 planes), computed once for several normal maps of one frame."""
+    depth = np.asarray(depth, dtype=np.float32)
+    valid = np.isfinite(depth) & (depth > 0)
+    depth = np.where(valid, depth, 0).astype(np.float32, copy=False)
+    wgt = valid.astype(np.float64)
+    return valid, wgt, [c.astype(np.float64) * wgt for c in _xyz(depth, K)]
 
 
 def _box(a: np.ndarray, window: int) -> np.ndarray:
@@ -49,19 +64,20 @@ def smooth_points(points: np.ndarray, valid: np.ndarray, window: int
     return mean, cnt
 
 
-def _shifted(a: np.ndarray, r: int):
-    """``at(dy, dx)``: the view ``out[y, x] = a[y + dy, x + dx]`` (zero / False outside the
-    image) for ``|dy|, |dx| <= r``, from one padded copy of ``a``."""
-    h, w = a.shape[:2]
-    pad = np.pad(a, ((r, r), (r, r)) + ((0, 0),) * (a.ndim - 2))
+def _padded(shape: tuple, r: int, dtype=np.float64):
+    """A zero array ``r`` pixels larger on every side, its interior view (to compute into), and
+    its ``at(dy, dx)`` views: ``at(dy, dx)[y, x]`` is the interior's ``[y + dy, x + dx]`` (zero
+    outside it) for ``|dy|, |dx| <= r``."""
+    h, w = shape[:2]
+    pad = np.zeros((h + 2 * r, w + 2 * r) + tuple(shape[2:]), dtype)
 
     def at(dy: int, dx: int) -> np.ndarray:
         return pad[r + dy:r + dy + h, r + dx:r + dx + w]
-    return at
+    return at(0, 0), at
 
 
 def normals_from_depth(depth: np.ndarray, K: np.ndarray, window: int = 7, step: int = 3,
-                       jump: float = 0.05, return_support: bool = False):
+                       jump: float = 0.05, return_support: bool = False, prepared=None):
     """Smoothed camera-frame unit normals of ``depth``: ((H, W, 3) float32, (H, W) bool valid).
 
     ``window``: box filter size (pixels) for the point map; ``step``: half-span of the central
@@ -69,28 +85,28 @@ def normals_from_depth(depth: np.ndarray, K: np.ndarray, window: int = 7, step: 
     as an occlusion boundary (no normal there). With ``return_support``, also the (H, W) bool
     mask of pixels whose stencil had enough depth, i.e. those that lost their normal only to the
     jump test (a depth edge or a strongly curved surface) when ``valid`` is False.
+    ``prepared``: :func:`weighted_points` of this ``depth`` and ``K``, when already at hand.
     """
-    depth = np.asarray(depth, dtype=np.float32)
-    valid = np.isfinite(depth) & (depth > 0)
-    depth = np.where(valid, depth, 0).astype(np.float32)
-    pts = backproject(depth, K)
     # channel planes (x, y, z) rather than (H, W, 3): the same arithmetic on contiguous arrays
-    wgt = valid.astype(np.float64)
+    valid, wgt, pw = weighted_points(depth, K) if prepared is None else prepared
     cnt = _box(wgt, window)
     empty = cnt <= 0
-    m = []
+    # the smoothed planes, their inverse depth and the stencil's four neighbours as views into
+    # zero-padded arrays
+    m, at_m = [], []
     for i in range(3):
+        mi, at = _padded(cnt.shape, step)
         with np.errstate(invalid="ignore", divide="ignore"):
-            mi = _box(pts[..., i].astype(np.float64) * wgt, window) / cnt
+            np.divide(_box(pw[i], window), cnt, out=mi)
         mi[empty] = 0
         m.append(mi)
-    ok = cnt > 0.5 * window * window  # the smoothed point exists (its own depth may be missing)
-    z = m[2]
+        at_m.append(at)
+    ok, at_ok = _padded(cnt.shape, step, bool)
+    np.greater(cnt, 0.5 * window * window, out=ok)  # the smoothed point exists (its own depth
+    z = m[2]                                         # may be missing)
+    inv, at_inv = _padded(cnt.shape, step)
     with np.errstate(invalid="ignore", divide="ignore"):
-        inv = np.where(z > 0, 1.0 / z, 0.0)
-    # the stencil's four neighbours as views into zero-padded copies
-    at_m = [_shifted(mi, step) for mi in m]
-    at_ok, at_inv = _shifted(ok, step), _shifted(inv, step)
+        inv[...] = np.where(z > 0, 1.0 / z, 0.0)
     gx = [a(0, step) - a(0, -step) for a in at_m]
     gy = [a(step, 0) - a(-step, 0) for a in at_m]
     n = [gx[1] * gy[2] - gx[2] * gy[1], gx[2] * gy[0] - gx[0] * gy[2],
@@ -99,17 +115,22 @@ def normals_from_depth(depth: np.ndarray, K: np.ndarray, window: int = 7, step: 
     support = ok.copy()
     # Inverse depth is affine in the pixel coordinates on a plane, so its second difference
     # across the stencil is ~0 there (even at grazing angles) and large across a depth jump.
-    ok &= np.abs(at_inv(0, step) + at_inv(0, -step) - 2 * inv) < jump * inv
-    ok &= np.abs(at_inv(step, 0) + at_inv(-step, 0) - 2 * inv) < jump * inv
+    inv2, tol = 2 * inv, jump * inv
+    ok &= np.abs(at_inv(0, step) + at_inv(0, -step) - inv2) < tol
+    ok &= np.abs(at_inv(step, 0) + at_inv(-step, 0) - inv2) < tol
     norm = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
     ok &= norm > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        n = [ni / norm for ni in n]
-    # Towards the camera: n . p < 0.
-    sign = np.where(n[0] * m[0] + n[1] * m[1] + n[2] * m[2] > 0, -1.0, 1.0)
-    out = np.empty(depth.shape + (3,), np.float32)
+        for ni in n:
+            np.divide(ni, norm, out=ni)
+    # Towards the camera: n . p < 0 (negating is multiplying by -1, bit for bit).
+    away = n[0] * m[0] + n[1] * m[1] + n[2] * m[2] > 0
+    out = np.empty(cnt.shape + (3,), np.float32)
+    off = ~ok
     for i in range(3):
-        out[..., i] = np.where(ok, n[i] * sign, 0)
+        np.negative(n[i], out=n[i], where=away)
+        n[i][off] = 0
+        out[..., i] = n[i]
     if return_support:
         return out, ok, support
     return out, ok
@@ -124,11 +145,32 @@ def normal_curvature(normals: np.ndarray, valid: np.ndarray, offset: int = 8) ->
     boundary one neighbour still lies on the pixel's own plane, so only a thin band at the crease
     itself scores high. ``pi`` where the pixel is invalid, 0 where no neighbour is valid.
     """
+    return max_normal_curvature(normals, valid, (offset,))
+
+
+def max_normal_curvature(normals: np.ndarray, valid: np.ndarray, offsets) -> np.ndarray:
+    """The largest :func:`normal_curvature` over ``offsets`` (the padded normal planes made once
+    for all of them)."""
+    r = max(offsets)
+    planes, at_n = [], []
+    for i in range(3):
+        c, at = _padded(valid.shape, r, normals.dtype)
+        c[...] = normals[..., i]
+        planes.append(c)
+        at_n.append(at)
+    v, at_v = _padded(valid.shape, r, bool)
+    v[...] = valid
+    ang = None
+    for offset in offsets:
+        a = _curvature(planes, at_n, at_v, valid, offset)
+        ang = a if ang is None else np.maximum(ang, a)
+    return ang
+
+
+def _curvature(planes, at_n, at_v, valid, offset):
     axes = []
-    planes = [np.ascontiguousarray(normals[..., i]) for i in range(3)]
-    at_n, at_v = [_shifted(c, offset) for c in planes], _shifted(valid, offset)
     for pair in (((0, offset), (0, -offset)), ((offset, 0), (-offset, 0))):
-        best = np.full(normals.shape[:2], -2.0, np.float32)
+        best = np.full(valid.shape, -2.0, np.float32)
         for dy, dx in pair:
             dot = planes[0] * at_n[0](dy, dx) + planes[1] * at_n[1](dy, dx) \
                 + planes[2] * at_n[2](dy, dx)

@@ -60,7 +60,7 @@ import numpy as np
 from skimage.segmentation import slic
 
 from .base import PlaneCues, check_inputs, lattice_codes
-from .normals import backproject, normal_curvature, normals_from_depth
+from .normals import backproject, max_normal_curvature, normals_from_depth, weighted_points
 
 
 @dataclass
@@ -160,6 +160,19 @@ def smallest_eigenvector(cov: np.ndarray) -> np.ndarray:
     return out
 
 
+def _moments(bc, pc: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-region first (R, 3) and second (R, 3, 3) moments of the float64 point coordinates
+    ``pc`` (x, y, z columns) by the per-pixel ``bc`` (a weighted bincount); the second moments'
+    six distinct sums once (``x_i x_j`` is ``x_j x_i`` to the bit)."""
+    s1 = np.stack([bc(pc[i]) for i in range(3)], 1)
+    s2 = np.empty((len(s1), 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            s2[:, i, j] = bc(pc[i] * pc[j])
+            s2[:, j, i] = s2[:, i, j]
+    return s1, s2
+
+
 def _plane_fit(n: np.ndarray, s1: np.ndarray, s2: np.ndarray):
     """Plane of each moment set: normals (R,3) (sign arbitrary), offsets (R,) with
     n . x + d = 0, means (R,3)."""
@@ -184,15 +197,13 @@ class _Regions:
         lbl = labels.ravel()
         m = lbl >= 0
         lbl = lbl[m]
-        p = pts.reshape(-1, 3)[m].astype(np.float64)
-        c = lab.reshape(-1, 3)[m].astype(np.float64)
+        cols = lambda a: [a[..., i].ravel()[m].astype(np.float64) for i in range(3)]
         bc = lambda w: np.bincount(lbl, weights=w, minlength=count)
         self.n = bc(None).astype(np.float64)
-        self.s1 = np.stack([bc(p[:, i]) for i in range(3)], 1)
-        self.s2 = np.stack([np.stack([bc(p[:, i] * p[:, j]) for j in range(3)], 1)
-                            for i in range(3)], 1)
-        self.c1 = np.stack([bc(c[:, i]) for i in range(3)], 1)
-        self.c2 = np.stack([bc(c[:, i] ** 2) for i in range(3)], 1)
+        self.s1, self.s2 = _moments(bc, cols(pts))
+        cc = cols(lab)
+        self.c1 = np.stack([bc(cc[i]) for i in range(3)], 1)
+        self.c2 = np.stack([bc(cc[i] ** 2) for i in range(3)], 1)
         # texture: sum and count of the pixels that carry one (NaN = none, near superpixel borders)
         t = np.full(m.sum(), np.nan) if texture is None else texture.ravel()[m].astype(np.float64)
         has = np.isfinite(t)
@@ -335,7 +346,8 @@ def _texture(lab_blur: np.ndarray, labels: np.ndarray, p: TrainingFreeParams) ->
         return None
     gx = cv2.Sobel(lab_blur, cv2.CV_32F, 1, 0, ksize=3) / 8
     gy = cv2.Sobel(lab_blur, cv2.CV_32F, 0, 1, ksize=3) / 8
-    mag = np.sqrt((gx * gx + gy * gy).sum(-1))
+    q = gx * gx + gy * gy
+    mag = np.sqrt(q[..., 0] + q[..., 1] + q[..., 2])  # .sum(-1)'s order, without its slow loop
     border = np.zeros(labels.shape, bool)
     border[:, 1:] |= labels[:, 1:] != labels[:, :-1]
     border[:, :-1] |= labels[:, 1:] != labels[:, :-1]
@@ -361,12 +373,10 @@ def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: Training
             fits[sel], cost[sel] = _union_fits(regions, ea[sel], eb[sel], p)
         return fits, cost
     n_a, n_b = regions.n[ea], regions.n[eb]
-    normal_u, d_u, mean_u = _plane_fit(n_a + n_b, regions.s1[ea] + regions.s1[eb],
-                                       regions.s2[ea] + regions.s2[eb])
-    rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, regions.s1[ea], regions.s2[ea])
-                    / np.maximum(n_a, 1))
-    rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, regions.s1[eb], regions.s2[eb])
-                    / np.maximum(n_b, 1))
+    s1a, s1b, s2a, s2b = regions.s1[ea], regions.s1[eb], regions.s2[ea], regions.s2[eb]
+    normal_u, d_u, mean_u = _plane_fit(n_a + n_b, s1a + s1b, s2a + s2b)
+    rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, s1a, s2a) / np.maximum(n_a, 1))
+    rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, s1b, s2b) / np.maximum(n_b, 1))
     z = mean_u[:, 2]
     tol = p.plane_tol + p.plane_tol_rel * z * z
     fits = (rms_a < tol) & (rms_b < tol)
@@ -424,12 +434,13 @@ def _apply_merges(regions: "_Regions", mapping: np.ndarray, cand: np.ndarray, co
 
 
 def superpixels(color: np.ndarray, depth: np.ndarray, normals: np.ndarray,
-                params: TrainingFreeParams) -> np.ndarray:
-    """SLIC labels (H, W) int32 over pixels with depth (0..S-1; -1 without depth)."""
+                params: TrainingFreeParams, lab: np.ndarray | None = None) -> np.ndarray:
+    """SLIC labels (H, W) int32 over pixels with depth (0..S-1; -1 without depth); ``lab``:
+    the colour's CIE Lab when at hand."""
     valid = depth > 0
     if not valid.any():
         return np.full(depth.shape, -1, np.int32)
-    lab = _lab(color)
+    lab = _lab(color) if lab is None else lab
     logz = np.log(np.where(valid, depth, np.median(depth[valid])))
     feats = np.concatenate([lab, normals * params.normal_weight,
                             (logz * params.depth_weight)[..., None]], axis=-1).astype(np.float64)
@@ -455,7 +466,8 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     color, depth, K = check_inputs(color, depth, K)
     if normals is None:
         normals, _normal_valid = normals_from_depth(depth, K, p.normal_window, p.normal_step)
-    labels = superpixels(color, depth, normals, p) if initial is None else \
+    lab = _lab(color)
+    labels = superpixels(color, depth, normals, p, lab) if initial is None else \
         np.where(depth > 0, initial, -1).astype(np.int32)
     if labels.max() < 0:
         return labels
@@ -467,7 +479,6 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     labels = inv.astype(np.int64)
     count = int(labels.max()) + 1
     pts = backproject(depth, K)
-    lab = _lab(color)
     lab_w = lab * np.array([p.lightness_weight, 1.0, 1.0], np.float32)
     lab_blur = cv2.GaussianBlur(lab_w, (0, 0), p.blur_sigma) if p.blur_sigma > 0 else lab_w
     regions = _Regions(labels, pts, lab_w, count, _texture(lab_blur, labels, p))
@@ -523,24 +534,29 @@ class TrainingFreeCues:
     def __call__(self, color, depth, K, index: int | None = None) -> PlaneCues:
         p = self.params
         color, depth, K = check_inputs(color, depth, K)
-        normals, nvalid = normals_from_depth(depth, K, p.normal_window, p.normal_step)
+        prepared = weighted_points(depth, K)
+        normals, nvalid = normals_from_depth(depth, K, p.normal_window, p.normal_step,
+                                             prepared=prepared)
         seg = segment_planes(color, depth, K, p, normals, nvalid)
         n_seg = int(seg.max()) + 1
         codes = lattice_codes(n_seg, self.embedding_dim)
         emb = np.zeros(seg.shape + (self.embedding_dim,), np.float32)
         has = seg >= 0
         emb[has] = codes[seg[has]]
-        prob = planar_probability(depth, K, normals, nvalid, seg, p)
+        prob = planar_probability(depth, K, normals, nvalid, seg, p, prepared)
         return PlaneCues(planar_prob=prob, embedding=emb, normals=normals,
                          valid=nvalid & has, segments=seg)
 
 
-def planar_probability(depth, K, normals, nvalid, seg, params: TrainingFreeParams) -> np.ndarray:
-    """(H, W) float32 planar probability from local curvature and the segments' normal spread."""
+def planar_probability(depth, K, normals, nvalid, seg, params: TrainingFreeParams,
+                       prepared=None) -> np.ndarray:
+    """(H, W) float32 planar probability from local curvature and the segments' normal spread.
+
+    ``prepared``: :func:`core.cues.normals.weighted_points` of ``depth``, when at hand."""
     p = params
     coarse, cvalid, support = normals_from_depth(depth, K, p.planarity_window, p.planarity_step,
-                                                 return_support=True)
-    ang = np.max([normal_curvature(coarse, cvalid, o) for o in p.curvature_offsets], axis=0)
+                                                 return_support=True, prepared=prepared)
+    ang = max_normal_curvature(coarse, cvalid, p.curvature_offsets)
     p_local = np.exp(-0.5 * (np.rad2deg(ang) / p.curvature_deg) ** 2)
     has = depth > 0
     # image border, holes: no local evidence either way
@@ -563,13 +579,14 @@ def planar_probability(depth, K, normals, nvalid, seg, params: TrainingFreeParam
         s = seg[m]
         nrm = normals[m].astype(np.float64)
         cnt = np.bincount(s, minlength=n_seg).astype(np.float64)
-        pts = backproject(depth, K)[m].astype(np.float64)
+        # the prepared x, y, z times a weight of 1 are the back-projected points, to the bit
+        pc = [a[m] for a in prepared[2]] if prepared is not None else \
+            [c[m].astype(np.float64) for c in np.moveaxis(backproject(depth, K), -1, 0)]
         bc = lambda w: np.bincount(s, weights=w, minlength=n_seg)
-        s1 = np.stack([bc(pts[:, i]) for i in range(3)], 1)
-        s2 = np.stack([np.stack([bc(pts[:, i] * pts[:, j]) for j in range(3)], 1)
-                       for i in range(3)], 1)
+        s1, s2 = _moments(bc, pc)
         plane_n, _, _ = _plane_fit(cnt, s1, s2)
-        dots = np.abs((nrm * plane_n[s]).sum(1))
+        prod = nrm * plane_n[s]
+        dots = np.abs(prod[:, 0] + prod[:, 1] + prod[:, 2])
         mean_dot = bc(dots) / np.maximum(cnt, 1)
         spread = np.rad2deg(np.arccos(np.clip(mean_dot, -1, 1)))
         ps = np.exp(-0.5 * (spread / p.spread_deg) ** 2)

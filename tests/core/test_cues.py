@@ -385,3 +385,34 @@ def test_smallest_eigenvector_matches_eigh_on_plane_fits_and_degenerate_sets():
         distinct = ref_w[:, 1] - ref_w[:, 0] > 1e-6 * np.maximum(ref_w[:, 2], 1e-300)
         dots = np.abs((v * ref_v[:, :, 0]).sum(1))
         assert np.all(dots[distinct] > 1 - 1e-9)
+
+
+def test_shared_depth_preparation_and_curvature_give_the_same_bits():
+    """The provider prepares a frame's depth once for both normal maps, pads the normals once for
+    both curvature offsets and reuses the prepared points in the planar probability: each gives
+    the very bits of the separate computation, on a noisy wall with holes and a ball."""
+    from core.cues.normals import max_normal_curvature, normal_curvature, weighted_points
+    from core.cues.training_free import TrainingFreeParams, planar_probability, segment_planes
+
+    depth = kinect_noise(np.maximum(plane_depth(WALL_N, WALL_D), 0))
+    ball = sphere_depth((0.1, 0, 1.2), 0.25)
+    depth = np.where(ball > 0, ball, depth)
+    depth[60:80, 100:140] = 0
+    prep = weighted_points(depth, K)
+    for window, step in ((7, 3), (11, 4)):
+        a = normals_from_depth(depth, K, window, step, return_support=True)
+        b = normals_from_depth(depth, K, window, step, return_support=True, prepared=prep)
+        for x, y in zip(a, b):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+    n, v = normals_from_depth(depth, K, 11, 4)
+    both = max_normal_curvature(n, v, (8, 16))
+    assert np.array_equal(both, np.maximum(normal_curvature(n, v, 8), normal_curvature(n, v, 16)))
+    assert np.isfinite(both).all() and (both[v] < np.pi).any()
+    p = TrainingFreeParams()
+    color = wall_image(True, False)
+    normals, nvalid = normals_from_depth(depth, K)
+    seg = segment_planes(color, depth, K, p, normals, nvalid)
+    assert seg.max() >= 1
+    pa = planar_probability(depth, K, normals, nvalid, seg, p)
+    pb = planar_probability(depth, K, normals, nvalid, seg, p, prep)
+    assert pa.dtype == np.float32 and np.array_equal(pa, pb)
