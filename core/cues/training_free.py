@@ -471,12 +471,10 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
         np.where(depth > 0, initial, -1).astype(np.int32)
     if labels.max() < 0:
         return labels
-    # compact ids
-    uniq, inv = np.unique(labels, return_inverse=True)
-    inv = inv.reshape(labels.shape)
-    if uniq[0] < 0:
-        inv = inv - 1
-    labels = inv.astype(np.int64)
+    # compact ids: each label's rank among the labels present (np.unique's inverse, no sort)
+    present = np.bincount(labels.ravel() + 1) > 0  # slot 0: -1
+    rank = np.cumsum(present) - 1 - present[0]
+    labels = rank[labels + 1].astype(np.int64)
     count = int(labels.max()) + 1
     pts = backproject(depth, K)
     lab_w = lab * np.array([p.lightness_weight, 1.0, 1.0], np.float32)
