@@ -116,6 +116,9 @@ def _lab(color: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(color, dtype=np.float32), cv2.COLOR_RGB2Lab)
 
 
+CLOSED_FORM_MIN = 128  # batches this large get the closed form (smallest_eigenvector)
+
+
 def smallest_eigenvector(cov: np.ndarray) -> np.ndarray:
     """(R, 3) unit eigenvectors of the smallest eigenvalue of symmetric (R, 3, 3) matrices, up to
     sign.
@@ -126,11 +129,22 @@ def smallest_eigenvector(cov: np.ndarray) -> np.ndarray:
     close for the cross product (a line of points, one point, none), go to ``eigh``.
     """
     cov = np.asarray(cov, dtype=np.float64)
+    if len(cov) < CLOSED_FORM_MIN:  # the closed form's three dozen operations cost more than eigh
+        return _eigh_smallest(cov)
+    return _closed_form_smallest(cov)
+
+
+def _eigh_smallest(cov: np.ndarray) -> np.ndarray:
     out = np.zeros(cov.shape[:-1])
-    if len(cov) < 128:  # the closed form's three dozen array operations cost more than eigh
-        if len(cov):
-            out[:] = np.linalg.eigh(cov)[1][:, :, 0]
-        return out
+    if len(cov):
+        out[:] = np.linalg.eigh(cov)[1][:, :, 0]
+    return out
+
+
+def _closed_form_smallest(cov: np.ndarray) -> np.ndarray:
+    """:func:`smallest_eigenvector`'s closed form (``eigh`` for the matrices it cannot do); each
+    matrix's result is its own, whatever else is in the batch."""
+    out = np.zeros(cov.shape[:-1])
     a00, a11, a22 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
     a01, a02, a12 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
     q = (a00 + a11 + a22) / 3
@@ -173,12 +187,17 @@ def _moments(bc, pc: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return s1, s2
 
 
+def _moment_cov(n: np.ndarray, s1: np.ndarray, s2: np.ndarray):
+    """Means (R, 3) and covariances (R, 3, 3) of moment sets."""
+    nn = np.maximum(n, 1)[:, None]
+    mean = s1 / nn
+    return mean, s2 / nn[..., None] - mean[:, :, None] * mean[:, None, :]
+
+
 def _plane_fit(n: np.ndarray, s1: np.ndarray, s2: np.ndarray):
     """Plane of each moment set: normals (R,3) (sign arbitrary), offsets (R,) with
     n . x + d = 0, means (R,3)."""
-    nn = np.maximum(n, 1)[:, None]
-    mean = s1 / nn
-    cov = s2 / nn[..., None] - mean[:, :, None] * mean[:, None, :]
+    mean, cov = _moment_cov(n, s1, s2)
     normal = smallest_eigenvector(cov)
     return normal, -(normal * mean).sum(1), mean
 
@@ -209,6 +228,10 @@ class _Regions:
         has = np.isfinite(t)
         self.t1 = bc(np.where(has, t, 0))
         self.tn = bc(has.astype(np.float64))
+        # each region's own plane normal once fitted, and by which method (0 none, 1 eigh, 2 the
+        # closed form), kept while the region does not merge
+        self._normal = np.zeros((count, 3))
+        self._method = np.zeros(count, np.int8)
 
     def merge(self, new_id: np.ndarray, count: int) -> None:
         def red(a):
@@ -217,6 +240,24 @@ class _Regions:
             return out
         self.n, self.s1, self.s2, self.c1, self.c2, self.t1, self.tn = (
             red(a) for a in (self.n, self.s1, self.s2, self.c1, self.c2, self.t1, self.tn))
+        # a region that merged with none keeps its moments to the bit (0 + x = x), so its normal
+        alone = np.bincount(new_id, minlength=count)[new_id] == 1
+        normal, method = np.zeros((count, 3)), np.zeros(count, np.int8)
+        normal[new_id[alone]] = self._normal[alone]
+        method[new_id[alone]] = self._method[alone]
+        self._normal, self._method = normal, method
+
+    def normals(self, used: np.ndarray) -> np.ndarray:
+        """The plane normals of the regions ``used`` (unique ids), the very bits
+        ``_plane_fit(n[used], s1[used], s2[used])`` gives: the method follows the batch size as
+        there, and a normal fitted by that method before is reused."""
+        method = 2 if len(used) >= CLOSED_FORM_MIN else 1
+        need = used[self._method[used] != method]
+        if len(need):
+            _, cov = _moment_cov(self.n[need], self.s1[need], self.s2[need])
+            self._normal[need] = (_closed_form_smallest if method == 2 else _eigh_smallest)(cov)
+            self._method[need] = method
+        return self._normal[used]
 
     def texture_compatible(self, ea: np.ndarray, eb: np.ndarray,
                            p: "TrainingFreeParams") -> np.ndarray:
@@ -383,7 +424,7 @@ def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: Training
     big = (n_a >= p.min_fit_pixels) & (n_b >= p.min_fit_pixels)
     # the regions' own planes, fitted only for the regions of pairs that take the normal test
     used, inv = np.unique(np.concatenate([ea[big], eb[big]]), return_inverse=True)
-    normal_r, _, _ = _plane_fit(regions.n[used], regions.s1[used], regions.s2[used])
+    normal_r = regions.normals(used)
     nb = int(big.sum())
     dot = np.ones(len(ea))
     dot[big] = np.abs((normal_r[inv[:nb]] * normal_r[inv[nb:]]).sum(1))

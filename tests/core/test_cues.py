@@ -416,3 +416,41 @@ def test_shared_depth_preparation_and_curvature_give_the_same_bits():
     pa = planar_probability(depth, K, normals, nvalid, seg, p)
     pb = planar_probability(depth, K, normals, nvalid, seg, p, prep)
     assert pa.dtype == np.float32 and np.array_equal(pa, pb)
+
+
+def test_region_normals_reused_across_merges_are_the_fresh_fits_bits():
+    """The region merge keeps a region's plane normal while the region does not merge: this is
+    only the same as refitting when the closed form gives each matrix the same bits whatever the
+    batch (checked here on subsets of every size class), and when the kept normal came from the
+    method the batch size picks (eigh below the closed form's minimum)."""
+    from core.cues.training_free import CLOSED_FORM_MIN, _closed_form_smallest, _plane_fit, _Regions
+
+    rng = np.random.default_rng(5)
+    pts = rng.normal(size=(600, 30, 3)) * np.array([1.0, 0.5, 0.01])
+    centred = pts - pts.mean(1, keepdims=True)
+    cov = np.einsum("rki,rkj->rij", centred, centred) / 30
+    full = _closed_form_smallest(cov)
+    for k in (1, 3, 7, 8, 9, 17, 127, 300):
+        idx = np.sort(rng.choice(len(cov), k, replace=False))
+        assert np.array_equal(_closed_form_smallest(cov[idx]), full[idx])
+    # regions: a 40 x 60 label map of 400 blocks over a noisy tilted plane and a bump
+    h, w = 40, 60
+    yy, xx = np.mgrid[0:h, 0:w]
+    labels = (yy // 2) * 20 + xx // 3
+    z = 2 + 0.01 * xx + 0.2 * np.exp(-((xx - 40) ** 2 + (yy - 20) ** 2) / 50)
+    xyz = np.stack([xx * 0.01 * z, yy * 0.01 * z, z + rng.normal(0, 1e-3, z.shape)], -1)
+    count = int(labels.max()) + 1
+    regions = _Regions(labels, xyz.astype(np.float32), np.zeros((h, w, 3), np.float32), count)
+    assert count == 400 and count >= CLOSED_FORM_MIN > 80  # both methods below
+    for used in (np.arange(count), np.arange(0, count, 5), np.arange(1, 60, 7)):
+        fresh = _plane_fit(regions.n[used], regions.s1[used], regions.s2[used])[0]
+        assert np.array_equal(regions.normals(used), fresh)
+    for _ in range(3):  # merge pairs of neighbours, keep the rest
+        new_id = np.arange(len(regions.n))
+        new_id[1::4] = new_id[0::4][:len(new_id[1::4])]
+        uniq, new_id = np.unique(new_id, return_inverse=True)
+        regions.merge(new_id, len(uniq))
+        n = len(uniq)
+        for used in (np.arange(n), np.arange(0, n, 3)[:100], np.arange(0, n, 11)):
+            fresh = _plane_fit(regions.n[used], regions.s1[used], regions.s2[used])[0]
+            assert np.array_equal(regions.normals(used), fresh)
