@@ -125,10 +125,10 @@ def _crease_error(scene, res, refs=(2, 3, 4)) -> float:
 
 
 def test_fine_windows_smear_less_across_a_crease(scene, result):
-    # The refinement's small windows (fine_ncc_radius, fine_guide_radius) against the coarse
-    # sweep's sizes at full resolution: the depth next to the wall-floor crease is closer.
-    wide = run(scene, fine_ncc_radius=4, fine_guide_radius=9)
-    small, large = _crease_error(scene, result), _crease_error(scene, wide)
+    # Small refinement windows (fine_ncc_radius, fine_guide_radius 2) against the default, the
+    # base sizes at full resolution: the depth next to the wall-floor crease is closer.
+    fine = run(scene, fine_ncc_radius=2, fine_guide_radius=2)
+    small, large = _crease_error(scene, fine), _crease_error(scene, result)
     assert small < 0.8 * large
 
 
