@@ -26,12 +26,11 @@ class MVSParams:
     ncc_radius: int = 4  # matching window (2r+1)^2
     guide_radius: int = 9  # guided-filter aggregation window
     guide_eps: float = 1e-3  # guided-filter regulariser on grey variance (images in [0, 1])
-    # The full-size refinement sweep's windows (0: ncc_radius, guide_radius, guide_eps). Smaller
+    # The full-size refinement sweep's windows (0: ncc_radius, guide_radius). Smaller
     # ones (2, 2) smear less across edges on the synthetic rooms but keep less stereo on
     # RedKitchen's real images (docs/METHOD.md, Depth), so the default is the base sizes.
     fine_ncc_radius: int = 0
     fine_guide_radius: int = 0
-    fine_guide_eps: float = 0.0
     # Photometric confidence: aggregated 1-NCC at the minimum, margin to the best cost outside
     # +-2 bins, and the reference window's grey standard deviation.
     max_cost: float = 0.9

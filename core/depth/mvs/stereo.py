@@ -104,9 +104,8 @@ def sweep_keyframe(ref: int, srcs: np.ndarray, images: Mapping[int, np.ndarray],
     hyp, step = fine_hypotheses(depth0, coarse_step, params.fine_bins, span)
     f_ncc = params.fine_ncc_radius or params.ncc_radius
     f_guide = params.fine_guide_radius or params.guide_radius
-    f_eps = params.fine_guide_eps or params.guide_eps
     cost = cost_volume(grey, src, K_ref, K_src, rel, hyp, f_ncc, chunk,
-                       lambda c: guided_filter(c, grey, f_guide, f_eps))
+                       lambda c: guided_filter(c, grey, f_guide, params.guide_eps))
     _, c1, inv, interior = subbin_minimum(cost, hyp[0].reshape(depth0.shape), step)
     est.depth = 1.0 / inv.clamp_min(1.0 / params.max_depth)
     if k > 1:  # the coarse confidence, and the full-size match must agree with it
