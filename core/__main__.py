@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import sys
 
 from .cli import dispatch
@@ -19,4 +20,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    # Everything is written and flushed: frozen objects are left to the process exit, instead of
+    # the interpreter's teardown collecting torch's ~200k objects (0.6 s of a run's exit).
+    gc.freeze()
+    sys.exit(code)

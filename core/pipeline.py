@@ -5,6 +5,7 @@ Each stage is a plain function in its own package; this module only wires them a
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ from .readers import read_capture
 from .readers.color_intrinsics import with_color_intrinsics
 from .results.write import write_result
 from .results.writer import ResultWriter
-from .runtime import resolve_device
+from .runtime import DeferredCall, map_threads, resolve_device
 
 STAGE_WEIGHTS = {"read": 1, "keyframes": 0.5, "depth": 4, "cues": 6, "fusion": 6, "mesh": 2,
                  "embeddings": 8, "grouping": 4, "planarize": 1, "texture": 4, "write": 1}
@@ -72,6 +73,11 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
                             **mesh_smoothing(config, frames))
         del volume
 
+        # The colour split's vertex colours need only the mesh and the images: computed in a
+        # thread while the MLP fit (one torch thread) keeps the other core busy.
+        colors = DeferredCall(None if split is None else
+                              partial(vertex_colors, keyframes, frames, mesh.vertices, images),
+                              background=config.method == "airplanes")
         embeddings = None
         if config.method == "airplanes":
             progress.stage("embeddings", "fitting the per-scene embedding MLP")
@@ -80,8 +86,7 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
             embeddings = mesh.features[:, 1:]  # channel 0 is the planar probability
 
         progress.stage("grouping", f"finding planes ({config.method})")
-        colors = None if split is None else vertex_colors(keyframes, frames, mesh.vertices,
-                                                          images)
+        colors = colors.result()
         del images
         labels = group_planes(mesh.vertices, mesh.normals, mesh.edges,
                               method="geometry" if embeddings is None else "embedding",
@@ -179,7 +184,7 @@ def keyframe_images(keyframes: Capture, frames: DepthFrames) -> list[np.ndarray]
     input): the sensor's colour warped into the depth camera, or the colour camera's own."""
     size = (frames.depths.shape[2], frames.depths.shape[1])
     load = load_color if frames.color_camera else load_color_for_depth
-    return [load(f, size) for f in keyframes.frames]
+    return list(map_threads(lambda f: load(f, size), keyframes.frames))
 
 
 def vertex_colors(keyframes: Capture, frames: DepthFrames, vertices: np.ndarray, images=None):

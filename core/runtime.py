@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from typing import TypeVar
 
 from .errors import MemoryBudgetError
 
 GiB = 1 << 30
+# Threads that decode and resize a capture's image files at once: OpenCV's decoders and resizes
+# release the GIL, so two threads read about twice as fast on two cores (the same arrays).
+READ_THREADS = 2
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 def resolve_device(name: str) -> str:
@@ -38,6 +46,42 @@ def torch_threads(threads: int | None, device: object = "cpu") -> Iterator[None]
         yield
     finally:
         torch.set_num_threads(before)
+
+
+def map_threads(fn: Callable[[T], R], items: Iterable[T], threads: int = READ_THREADS
+                ) -> Iterator[R]:
+    """``map(fn, items)`` with up to ``threads`` calls at once, yielding in ``items``' order (the
+    first failing item's exception is raised where a plain map would raise it); one thread or
+    one item runs in the calling thread, with no pool."""
+    items = list(items)
+    if threads <= 1 or len(items) <= 1:
+        yield from map(fn, items)
+        return
+    with ThreadPoolExecutor(min(threads, len(items))) as pool:
+        yield from pool.map(fn, items)
+
+
+class DeferredCall:
+    """``fn()``, run now in a thread of its own when ``background``, else on the first
+    :meth:`result`; ``fn`` None gives None. The result (or the exception) is the same either way:
+    the thread only moves work onto a core that would otherwise wait."""
+
+    def __init__(self, fn: Callable[[], R] | None, background: bool = True):
+        self._fn, self._pool, self._future = fn, None, None
+        if fn is not None and background:
+            self._pool = ThreadPoolExecutor(1)
+            self._future = self._pool.submit(fn)
+
+    def result(self) -> R | None:
+        """The call's result, waiting for its thread if it runs in one."""
+        if self._fn is None:
+            return None
+        if self._future is None:
+            return self._fn()
+        try:
+            return self._future.result()
+        finally:
+            self._pool.shutdown()
 
 
 def default_memory_budget() -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import signal
 import sys
 import traceback
@@ -135,6 +136,7 @@ def main(argv: list[str]) -> int:
             from ..online.pipeline import reconstruct_online as reconstruct
         else:
             from ..pipeline import reconstruct
+        gc.freeze()  # the modules' objects live until exit: later collections skip them
 
         with outside_paths_allowed(config.allow_outside_paths):
             reconstruct(args.capture, args.out, config, progress)

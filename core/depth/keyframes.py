@@ -10,7 +10,7 @@ from ..capture import Capture
 from ..config import ReconstructionConfig
 from ..errors import CaptureError, MemoryBudgetError
 from ..imageio import working_size
-from .completion.params import NONE, STEREO
+from ..runtime import map_threads
 from .sensor import depth_intrinsics, load_depth
 
 
@@ -64,8 +64,10 @@ def load_keyframe_depth(capture: Capture, keep: list[int], config: Reconstructio
             "lower --max-keyframes or --max-width")
     depths = np.empty((n, size[1], size[0]), np.float32)
     Ks = np.empty((n, 3, 3))
-    for i, frame in enumerate(keyframes.frames):  # one image file per step
-        depths[i] = load_depth(keyframes, frame, size, config.min_depth_confidence)
+    loaded = map_threads(lambda f: load_depth(keyframes, f, size, config.min_depth_confidence),
+                         keyframes.frames)
+    for i, (frame, depth) in enumerate(zip(keyframes.frames, loaded)):  # in keyframe order
+        depths[i] = depth
         Ks[i] = depth_intrinsics(frame, size)
         if progress is not None and i % 8 == 0:
             progress.update(i / n, f"depth {i + 1}/{n}")
@@ -74,6 +76,7 @@ def load_keyframe_depth(capture: Capture, keep: list[int], config: Reconstructio
 
 def mvs_keyframe_depth(capture: Capture, keep: list[int], config: ReconstructionConfig,
                        progress=None, device: str = "cpu") -> DepthFrames:
+    from .completion.params import NONE, STEREO
     from .mvs.capture_depth import capture_mvs
 
     complete = config.depth_completion != "off"
