@@ -26,14 +26,35 @@ def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack(_xyz(depth, K), axis=-1)
 
 
-def _xyz(depth: np.ndarray, K: np.ndarray) -> list[np.ndarray]:
-    """The x, y, z planes of :func:`backproject` (float32 ``depth``)."""
+def backproject_at(depth: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """(N, 3) float64 copy of ``backproject(depth, K).reshape(-1, 3)[pixels]`` (flat pixel
+    indices), the same float32 products, computed at those pixels only."""
+    depth = np.asarray(depth, dtype=np.float32)
     h, w = depth.shape
+    u, v = _rays(K, w, h)
+    row, col = np.divmod(pixels, w)
+    z = depth.reshape(-1).take(pixels)
+    out = np.empty((len(z), 3), np.float64)
+    out[:, 0] = z * u.take(col)
+    out[:, 1] = z * v.take(row)
+    out[:, 2] = z
+    return out
+
+
+def _rays(K: np.ndarray, w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """float32 ``(u - cx) / fx`` per column and ``(v - cy) / fy`` per row."""
     K = np.asarray(K, dtype=np.float64)
     u = (np.arange(w, dtype=np.float64) - K[0, 2]) / K[0, 0]
     v = (np.arange(h, dtype=np.float64) - K[1, 2]) / K[1, 1]
-    x = depth * u[None, :].astype(np.float32)
-    y = depth * v[:, None].astype(np.float32)
+    return u.astype(np.float32), v.astype(np.float32)
+
+
+def _xyz(depth: np.ndarray, K: np.ndarray) -> list[np.ndarray]:
+    """The x, y, z planes of :func:`backproject` (float32 ``depth``)."""
+    h, w = depth.shape
+    u, v = _rays(K, w, h)
+    x = depth * u[None, :]
+    y = depth * v[:, None]
     return [x, y, depth]
 
 

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from ..cues.base import CUE_SIZE, CueProvider, PlaneCues, resize_inputs
-from ..cues.normals import backproject
+from ..cues.normals import backproject_at
 from ..imageio import fit_width
 from .mlp import EmbeddingTrainer, KeyframeSamples, MLPParams, fit_offline, fit_online
 
@@ -112,11 +112,18 @@ def training_samples(kc: KeyframeCues, poses, max_depth: float = 3.0) -> list[Ke
         raise ValueError(f"{len(kc)} keyframes of cues but {len(poses)} poses")
     frames = []
     for cues, d, K, pose in zip(kc.cues, kc.depths, kc.Ks, poses):
-        m = cues.valid & (d > 0) & (d <= max_depth)
-        pc = backproject(d, K)[m].astype(np.float64)
+        # Flat pixel indices and take(): the rows of boolean indexing, several times faster.
+        idx = np.flatnonzero(cues.valid & (d > 0) & (d <= max_depth))
+        pc = backproject_at(d, K, idx)
         pw = (pc @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
-        frames.append(KeyframeSamples(pw, cues.embedding[m], cues.normals[m]))
+        frames.append(KeyframeSamples(pw, _pixel_rows(cues.embedding, idx),
+                                      _pixel_rows(cues.normals, idx)))
     return frames
+
+
+def _pixel_rows(image: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(N, C) rows of an (H, W, C) ``image`` at flat pixel indices ``idx``."""
+    return np.take(image.reshape(-1, image.shape[-1]), idx, axis=0)
 
 
 def fit_embeddings(kc: KeyframeCues, poses, params: AirplanesParams | None = None,

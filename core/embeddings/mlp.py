@@ -383,27 +383,42 @@ class EmbeddingTrainer:
         elif emb.shape[1] != self._dim:
             raise ValueError(f"cue embeddings must have {self._dim} channels, got {emb.shape[1]}")
         keep = _usable_pixels(pts, emb, nrm)
-        if not keep.all():  # training_samples passes usable pixels only: usually nothing to drop
-            pts, emb, nrm = pts[keep], emb[keep], nrm[keep]
+        # training_samples passes usable pixels only: usually nothing to drop
+        sel = None if keep.all() else np.flatnonzero(keep)
+        n = len(pts) if sel is None else len(sel)
         cap = self.params.pool_per_frame
-        if cap is not None and len(pts) > cap:
-            chosen = np.zeros(len(pts), bool)  # the draw in increasing order, in O(pixels)
-            chosen[self._pool_rng.choice(len(pts), cap, replace=False)] = True
-            sel = np.flatnonzero(chosen)
-            pts, emb, nrm = pts[sel], emb[sel], nrm[sel]
-        rows = torch.from_numpy(np.concatenate([pts, emb, nrm], axis=1))
+        if cap is not None and n > cap:
+            chosen = np.zeros(n, bool)  # the draw in increasing order, in O(pixels)
+            chosen[self._pool_rng.choice(n, cap, replace=False)] = True
+            drawn = np.flatnonzero(chosen)
+            sel = drawn if sel is None else sel[drawn]
+        if sel is not None:
+            pts, emb, nrm = pts.take(sel, 0), emb.take(sel, 0), nrm.take(sel, 0)
+        rows = np.concatenate([pts, emb, nrm], axis=1)
         need = self._size + len(rows)
-        if self._buf is None or need > self._buf.shape[0]:
-            new_cap = max(need, 2 * (0 if self._buf is None else self._buf.shape[0]), 4096)
-            buf = torch.empty((new_cap, rows.shape[1]), dtype=torch.float32, device=self.device)
-            if self._buf is not None:
-                buf[:self._size] = self._buf[:self._size]
-            self._buf = buf
-        self._buf[self._size:need] = rows.to(self.device)
+        self.reserve(need, rows.shape[1])
+        if self._buf.device.type == "cpu":  # numpy's copy: no torch thread pool for a memcpy
+            self._buf.numpy()[self._size:need] = rows
+        else:
+            self._buf[self._size:need] = torch.from_numpy(rows).to(self.device)
         self.offsets.append(self._size)
         self.counts.append(len(rows))
         self._size = need
         return len(self.counts) - 1
+
+    def reserve(self, rows: int, width: int) -> None:
+        """Room for ``rows`` buffered pixel rows of ``width`` floats (3 + D + 3): grown to at
+        least twice its size when full, so that adding keyframes one by one copies O(rows)."""
+        if self._buf is not None and rows <= self._buf.shape[0]:
+            return
+        new_cap = max(rows, 2 * (0 if self._buf is None else self._buf.shape[0]), 4096)
+        buf = torch.empty((new_cap, width), dtype=torch.float32, device=self.device)
+        if self._buf is not None:
+            if buf.device.type == "cpu":
+                buf.numpy()[:self._size] = self._buf.numpy()[:self._size]
+            else:
+                buf[:self._size] = self._buf[:self._size]
+        self._buf = buf
 
     def sample(self, frame_ids: torch.Tensor):
         """``pixels_per_frame`` random pixels of each frame: points (F,P,3), cues (F,P,D),
@@ -492,6 +507,11 @@ ProgressFn = Callable[[float, str], None]
 
 
 def _load(trainer: EmbeddingTrainer, frames: Sequence[KeyframeSamples]) -> None:
+    if frames:  # one buffer of the final size (an upper bound) instead of log2(rows) copies
+        cap = trainer.params.pool_per_frame
+        rows = sum(len(f.points) if cap is None else min(len(f.points), cap) for f in frames)
+        emb = np.asarray(frames[0].embeddings)
+        trainer.reserve(rows, 6 + (emb.shape[-1] if emb.ndim > 1 else 1))
     for f in frames:
         trainer.add_keyframe(f.points, f.embeddings, f.normals)
 

@@ -454,3 +454,18 @@ def test_region_normals_reused_across_merges_are_the_fresh_fits_bits():
         for used in (np.arange(n), np.arange(0, n, 3)[:100], np.arange(0, n, 11)):
             fresh = _plane_fit(regions.n[used], regions.s1[used], regions.s2[used])[0]
             assert np.array_equal(regions.normals(used), fresh)
+
+
+def test_backproject_at_is_backproject_at_those_pixels():
+    """The points of the given flat pixels, as float64, bit for bit those of the whole map."""
+    from core.cues.normals import backproject_at
+
+    g = np.random.default_rng(4)
+    depth = g.uniform(0.2, 6.0, (37, 53)).astype(np.float32)
+    depth[g.random(depth.shape) < 0.2] = 0.0
+    K = np.array([[61.3, 0, 25.9], [0, 60.7, 18.4], [0, 0, 1]])
+    idx = np.flatnonzero(g.random(depth.shape) < 0.6)
+    got = backproject_at(depth, K, idx)
+    assert got.dtype == np.float64 and got.shape == (len(idx), 3)
+    assert np.array_equal(got, backproject(depth, K).reshape(-1, 3)[idx].astype(np.float64))
+    assert backproject_at(depth, K, idx[:0]).shape == (0, 3)

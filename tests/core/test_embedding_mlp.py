@@ -311,3 +311,69 @@ def test_buffered_pixels_are_the_usable_ones_and_the_seeded_draw():
     clean.add_keyframe(pts[:5], emb[:5], np.ones((5, 3), np.float32))
     assert clean.counts == [5 - int((~np.isfinite(pts[:5]).all(1)
                                      | ~np.isfinite(emb[:5]).all(1)).sum())]
+
+
+def test_loading_keyframes_at_once_buffers_the_rows_of_one_by_one():
+    """_load reserves one buffer for all keyframes; adding them one by one grows it by copies.
+    Both hold the same rows at the same offsets, each keyframe the plain formula's rows."""
+    from core.embeddings.mlp import _load
+
+    g = np.random.default_rng(3)
+    frames = []
+    for n in (0, 5000, 70, 9000, 1, 3000):
+        pts = g.uniform(-2, 2, (n, 3)).astype(np.float32)
+        emb = g.uniform(0, 1, (n, 3)).astype(np.float32)
+        nrm = g.normal(size=(n, 3)).astype(np.float32)
+        if n > 100:
+            pts[g.integers(0, n, 30), 0] = np.nan
+            nrm[g.integers(0, n, 30)] = 0.0
+        frames.append(KeyframeSamples(pts, emb, nrm))
+    params = MLPParams(pool_per_frame=4000, seed=5)
+    at_once, one_by_one = EmbeddingTrainer(params), EmbeddingTrainer(params)
+    _load(at_once, frames)
+    for f in frames:
+        one_by_one.add_keyframe(f.points, f.embeddings, f.normals)
+    assert at_once.offsets == one_by_one.offsets and at_once.counts == one_by_one.counts
+    size = at_once._size
+    assert size == one_by_one._size == sum(one_by_one.counts) > 4000
+    assert np.array_equal(at_once._buf[:size].numpy(), one_by_one._buf[:size].numpy())
+    draw = np.random.default_rng(5)
+    for f, off, cnt in zip(frames, at_once.offsets, at_once.counts):
+        keep = (np.isfinite(f.points).all(1) & np.isfinite(f.embeddings).all(1)
+                & (np.abs(f.normals).sum(1) > 0))
+        rows = np.concatenate([f.points, f.embeddings, f.normals], axis=1)[keep]
+        if len(rows) > 4000:
+            rows = rows[np.sort(draw.choice(len(rows), 4000, replace=False))]
+        assert np.array_equal(at_once._buf[off:off + cnt].numpy(), rows)
+
+
+def test_training_samples_are_the_boolean_mask_rows():
+    """training_samples gathers the usable pixels by flat index; the rows are those of boolean
+    indexing of the back-projected points and the cue images, bit for bit."""
+    from core.cues.normals import backproject
+    from core.embeddings.airplanes import KeyframeCues, training_samples
+
+    g = np.random.default_rng(2)
+    h, w = 48, 64
+    cues, depths, Ks, poses = [], [], [], []
+    for i in range(3):
+        d = g.uniform(0.3, 4.5, (h, w)).astype(np.float32)
+        d[g.random((h, w)) < 0.1] = 0.0
+        valid = g.random((h, w)) > 0.2
+        emb = g.normal(size=(h, w, 3)).astype(np.float32)
+        nrm = g.normal(size=(h, w, 3)).astype(np.float32)
+        cues.append(type("Cues", (), {"valid": valid, "embedding": emb, "normals": nrm}))
+        depths.append(d)
+        Ks.append(np.array([[50.0 + i, 0, 31.7], [0, 51.0, 23.2], [0, 0, 1]]))
+        a = g.normal(size=3)
+        R = np.linalg.qr(np.stack([a, g.normal(size=3), g.normal(size=3)]))[0]
+        poses.append(np.block([[R, g.normal(size=(3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    kc = KeyframeCues(cues, np.stack(depths), np.stack(Ks), 0.0)
+    for c, d, K, pose, s in zip(cues, depths, Ks, poses, training_samples(kc, poses, 3.0)):
+        m = c.valid & (d > 0) & (d <= 3.0)
+        pc = backproject(d, K)[m].astype(np.float64)
+        pw = (pc @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+        assert 0 < m.sum() < m.size
+        assert np.array_equal(s.points, pw)
+        assert np.array_equal(s.embeddings, c.embedding[m])
+        assert np.array_equal(s.normals, c.normals[m])
