@@ -328,8 +328,10 @@ def _boundary_pairs(labels: np.ndarray, lab_blur: np.ndarray, depth: np.ndarray,
     return uk, dsum, cnt, jcnt
 
 
-def _aggregate_edges(a, b, dsum, cnt, jcnt):
-    """Drop self edges, orient a < b (negating the oriented colour sums), sum duplicates."""
+def _aggregate_edges(a, b, dsum, cnt, jcnt, cache: "_UnionCache | None" = None,
+                     carry: np.ndarray | None = None):
+    """Drop self edges, orient a < b (negating the oriented colour sums), sum duplicates; with
+    ``cache``, also the union fits of the edges ``carry`` marks (both regions unmerged)."""
     keep = a != b
     a, b, dsum, cnt, jcnt = a[keep], b[keep], dsum[keep], cnt[keep], jcnt[keep]
     swap = a > b
@@ -339,8 +341,18 @@ def _aggregate_edges(a, b, dsum, cnt, jcnt):
     uk, inv = np.unique(keys, return_inverse=True)
     n = len(uk)
     ds = np.stack([np.bincount(inv, weights=dsum[:, i], minlength=n) for i in range(3)], 1)
-    return (uk >> 32).astype(np.int64), (uk & 0xFFFFFFFF).astype(np.int64), ds, \
-        np.bincount(inv, weights=cnt, minlength=n), np.bincount(inv, weights=jcnt, minlength=n)
+    out = ((uk >> 32).astype(np.int64), (uk & 0xFFFFFFFF).astype(np.int64), ds,
+           np.bincount(inv, weights=cnt, minlength=n), np.bincount(inv, weights=jcnt, minlength=n))
+    if cache is None:
+        return out
+    # an edge of two unmerged regions is the only one of its new key: its fit moves there
+    carried = _UnionCache(n)
+    src = np.flatnonzero(carry[keep] & (cache.method[keep] > 0))  # among the kept edges
+    old = np.flatnonzero(keep)[src]
+    dst = inv[src]
+    carried.method[dst], carried.fits[dst], carried.cost[dst] = (
+        cache.method[old], cache.fits[old], cache.cost[old])
+    return out + (carried,)
 
 
 def _merge_targets(idx: np.ndarray, cost: np.ndarray, ea: np.ndarray, eb: np.ndarray,
@@ -400,27 +412,66 @@ def _texture(lab_blur: np.ndarray, labels: np.ndarray, p: TrainingFreeParams) ->
     return np.where(border, np.nan, mag).astype(np.float32)
 
 
+class _UnionCache:
+    """Per edge of the merge loop: the union-plane part of :func:`_union_fits` (the RMS test and
+    the cost, both symmetric in the two regions) and the method that fitted it (0 none, 1 eigh,
+    2 the closed form), kept while neither region merges (their moments keep their bits)."""
+
+    def __init__(self, n: int):
+        self.method = np.zeros(n, np.int8)
+        self.fits = np.zeros(n, bool)
+        self.cost = np.zeros(n)
+
+
 def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: TrainingFreeParams,
-                where: np.ndarray | None = None):
+                where: np.ndarray | None = None, cache: _UnionCache | None = None):
     """Per region pair: whether the union still fits one plane (module doc, step 4), and the larger
     of the two sides' RMS distances to the union's plane over the tolerance (a cost).
 
-    ``where`` (bool per pair): fit only those pairs; the others get ``False`` and cost 0."""
+    ``where`` (bool per pair): fit only those pairs; the others get ``False`` and cost 0.
+    ``cache`` (with ``where``): union fits kept from earlier rounds, reused where they came from
+    the method this batch's size picks, so the bits are those of a fresh fit; updated in place."""
     if where is not None:
         fits = np.zeros(len(ea), bool)
         cost = np.zeros(len(ea))
         sel = np.flatnonzero(where)
         if len(sel):
-            fits[sel], cost[sel] = _union_fits(regions, ea[sel], eb[sel], p)
+            method = 2 if len(sel) >= CLOSED_FORM_MIN else 1
+            todo = sel if cache is None else sel[cache.method[sel] != method]
+            union_ok, union_cost = _union_plane(regions, ea[todo], eb[todo], p, method)
+            if cache is None:
+                fits[sel], cost[sel] = union_ok, union_cost
+            else:
+                cache.method[todo], cache.fits[todo], cache.cost[todo] = (
+                    method, union_ok, union_cost)
+                fits[sel], cost[sel] = cache.fits[sel], cache.cost[sel]
+            fits[sel] &= _normals_agree(regions, ea[sel], eb[sel], p)
         return fits, cost
+    fits, cost = _union_plane(regions, ea, eb, p, 2 if len(ea) >= CLOSED_FORM_MIN else 1)
+    return fits & _normals_agree(regions, ea, eb, p), cost
+
+
+def _union_plane(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: TrainingFreeParams,
+                 method: int) -> tuple[np.ndarray, np.ndarray]:
+    """Whether both sides lie within the tolerance of their union's plane (fitted by ``method``:
+    1 eigh, 2 the closed form), and the larger RMS distance over the tolerance."""
     n_a, n_b = regions.n[ea], regions.n[eb]
     s1a, s1b, s2a, s2b = regions.s1[ea], regions.s1[eb], regions.s2[ea], regions.s2[eb]
-    normal_u, d_u, mean_u = _plane_fit(n_a + n_b, s1a + s1b, s2a + s2b)
+    mean_u, cov = _moment_cov(n_a + n_b, s1a + s1b, s2a + s2b)
+    normal_u = (_closed_form_smallest if method == 2 else _eigh_smallest)(cov)
+    d_u = -(normal_u * mean_u).sum(1)
     rms_a = np.sqrt(_sq_dist_sum(normal_u, d_u, n_a, s1a, s2a) / np.maximum(n_a, 1))
     rms_b = np.sqrt(_sq_dist_sum(normal_u, d_u, n_b, s1b, s2b) / np.maximum(n_b, 1))
     z = mean_u[:, 2]
     tol = p.plane_tol + p.plane_tol_rel * z * z
-    fits = (rms_a < tol) & (rms_b < tol)
+    return (rms_a < tol) & (rms_b < tol), np.maximum(rms_a, rms_b) / tol
+
+
+def _normals_agree(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: TrainingFreeParams
+                   ) -> np.ndarray:
+    """False for the pairs of two regions of at least ``min_fit_pixels`` whose own planes are
+    more than ``normal_angle_deg`` apart."""
+    n_a, n_b = regions.n[ea], regions.n[eb]
     big = (n_a >= p.min_fit_pixels) & (n_b >= p.min_fit_pixels)
     # the regions' own planes, fitted only for the regions of pairs that take the normal test
     used, inv = np.unique(np.concatenate([ea[big], eb[big]]), return_inverse=True)
@@ -428,8 +479,7 @@ def _union_fits(regions: "_Regions", ea: np.ndarray, eb: np.ndarray, p: Training
     nb = int(big.sum())
     dot = np.ones(len(ea))
     dot[big] = np.abs((normal_r[inv[:nb]] * normal_r[inv[nb:]]).sum(1))
-    fits &= ~big | (dot > np.cos(np.deg2rad(p.normal_angle_deg)))
-    return fits, np.maximum(rms_a, rms_b) / tol
+    return ~big | (dot > np.cos(np.deg2rad(p.normal_angle_deg)))
 
 
 def _merge_disjoint_coplanar(regions: "_Regions", mapping: np.ndarray, count: int, total: float,
@@ -525,6 +575,7 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
     ea, eb = (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64)
     total = float((labels >= 0).sum())
     mapping = np.arange(count)  # original superpixel -> current region
+    cache = _UnionCache(len(ea))
     for _ in range(p.max_rounds):
         if len(ea) == 0:
             break
@@ -538,7 +589,7 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
         small = np.minimum(n_a, n_b) < p.min_area * total
         # The plane fit of the union (the costly part) only where an edge can still be a
         # candidate of either phase; the others' cost is never read.
-        fits, geo_cost = _union_fits(regions, ea, eb, p, jump_ok & (color_ok | small))
+        fits, geo_cost = _union_fits(regions, ea, eb, p, jump_ok & (color_ok | small), cache)
         geom = fits & jump_ok
         cost = cdiff / ctol + geo_cost
         cand = geom & color_ok
@@ -550,7 +601,9 @@ def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
         if merged is None:
             break
         new_id, mapping, count = merged
-        ea, eb, dsum, cnt, jcnt = _aggregate_edges(new_id[ea], new_id[eb], dsum, cnt, jcnt)
+        alone = np.bincount(new_id, minlength=count)[new_id] == 1  # regions that did not merge
+        ea, eb, dsum, cnt, jcnt, cache = _aggregate_edges(
+            new_id[ea], new_id[eb], dsum, cnt, jcnt, cache, alone[ea] & alone[eb])
     if p.far_color_tol > 0:
         mapping, count = _merge_disjoint_coplanar(regions, mapping, count, total, p)
     # relabel by decreasing size

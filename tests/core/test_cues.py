@@ -469,3 +469,51 @@ def test_backproject_at_is_backproject_at_those_pixels():
     assert got.dtype == np.float64 and got.shape == (len(idx), 3)
     assert np.array_equal(got, backproject(depth, K).reshape(-1, 3)[idx].astype(np.float64))
     assert backproject_at(depth, K, idx[:0]).shape == (0, 3)
+
+
+def test_union_fits_kept_between_merge_rounds_are_fresh_fits():
+    """The merge loop keeps an edge's union-plane fit while neither region merges; reused only
+    when the batch size picks the method that made it, the fits and costs equal a fresh fit's,
+    round after round (batches above and below the closed form's threshold)."""
+    from core.cues.normals import backproject
+    from core.cues.training_free import (
+        CLOSED_FORM_MIN,
+        TrainingFreeParams,
+        _aggregate_edges,
+        _apply_merges,
+        _boundary_pairs,
+        _Regions,
+        _union_fits,
+        _UnionCache,
+    )
+
+    g = np.random.default_rng(9)
+    h, w = 96, 128
+    K = np.array([[110.0, 0, 63.5], [0, 110.0, 47.5], [0, 0, 1]])
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    depth = np.where(u < 60, 2.0 + 0.01 * u, 3.2 - 0.004 * v).astype(np.float32)
+    depth += g.normal(0, 0.003, depth.shape).astype(np.float32)
+    labels = ((v // 6) * (w // 6 + 1) + u // 6).astype(np.int64)
+    count = int(labels.max()) + 1
+    lab = g.uniform(0, 100, (h, w, 3)).astype(np.float32)
+    p = TrainingFreeParams()
+    regions = _Regions(labels, backproject(depth, K), lab, count, None)
+    keys, dsum, cnt, jcnt = _boundary_pairs(labels, lab, depth, p.band, p.jump_rel)
+    ea, eb = (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64)
+    mapping = np.arange(count)
+    cache = _UnionCache(len(ea))
+    reused = 0
+    for share in (0.9, 0.9, 0.05, 0.05, 0.9, 0.9):
+        where = g.random(len(ea)) < share
+        reused += int(((cache.method > 0) & where).sum())
+        got = _union_fits(regions, ea, eb, p, where, cache)
+        want = _union_fits(regions, ea, eb, p, where)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert (where.sum() >= CLOSED_FORM_MIN) == (share > 0.5)
+        cand = g.random(len(ea)) < 0.1
+        new_id, mapping, count = _apply_merges(regions, mapping, cand, g.random(len(ea)), ea, eb)
+        alone = np.bincount(new_id, minlength=count)[new_id] == 1
+        assert alone.any() and not alone.all()
+        ea, eb, dsum, cnt, jcnt, cache = _aggregate_edges(
+            new_id[ea], new_id[eb], dsum, cnt, jcnt, cache, alone[ea] & alone[eb])
+    assert reused > 100
