@@ -11,6 +11,7 @@ from ..config import ReconstructionConfig
 from ..errors import CaptureError, MemoryBudgetError
 from ..imageio import working_size
 from ..runtime import map_threads
+from .completion.params import NONE, STEREO
 from .sensor import depth_intrinsics, load_depth
 
 
@@ -76,7 +77,6 @@ def load_keyframe_depth(capture: Capture, keep: list[int], config: Reconstructio
 
 def mvs_keyframe_depth(capture: Capture, keep: list[int], config: ReconstructionConfig,
                        progress=None, device: str = "cpu") -> DepthFrames:
-    from .completion.params import NONE, STEREO
     from .mvs.capture_depth import capture_mvs
 
     complete = config.depth_completion != "off"
