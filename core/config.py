@@ -149,7 +149,7 @@ class ReconstructionConfig:
         "auto", "fill the stereo depth's unconfident pixels from the planes their colour segment's "
                 "confident pixels support, kept where other keyframes agree", label="Planar "
         "Completion", group="depth", choices=COMPLETION_CHOICES)
-    max_depth: float = option(3.0, "depth readings farther than this are ignored",
+    max_depth: float = option(5.0, "depth readings farther than this are ignored",
                               group="depth", unit="m", min=0.0, min_exclusive=True,
                               max=100.0, soft_max=10.0)
     min_depth_confidence: int = option(
