@@ -379,3 +379,37 @@ def test_evaluate_cli_reports_a_missing_result(tmp_path, box_room_capture):
                         str(box_room_capture)], capture_output=True, text=True, timeout=60,
                        check=False)
     assert r.returncode == 1 and "not found" in r.stderr
+
+
+def test_compare_planes_scores_a_result_against_another(tmp_path):
+    """A floor of 4 m2 with a 2 m2 wall as the reference; the result has only the floor, 3 cm
+    up, and an unlabelled strip that must not count as plane area."""
+    fv, ff = vertex_grid([0, 0, 0], [2, 0, 0], [0, 2, 0], 21, 21)
+    wv, wf = vertex_grid([0, 0, 0], [0, 0, 1], [2, 0, 0], 11, 21)
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    write_ply(ref / "planar_mesh.ply", np.concatenate([fv, wv]), np.concatenate([ff, wf + len(fv)]),
+              {"plane_id": np.r_[np.zeros(len(fv)), np.ones(len(wv))].astype(np.int32)})
+    sv, sf = vertex_grid([0, 3, 0], [1, 0, 0], [0, 1, 0], 5, 5)
+    res = tmp_path / "res"
+    res.mkdir()
+    write_ply(res / "planar_mesh.ply", np.concatenate([fv + [0, 0, 0.03], sv]),
+              np.concatenate([ff, sf + len(fv)]),
+              {"plane_id": np.r_[np.full(len(fv), 7), np.full(len(sv), -1)].astype(np.int32)})
+    out = tmp_path / "cmp.json"
+    r = subprocess.run([sys.executable, "-m", "lab", "compare-planes", str(ref), str(res),
+                        "--json", str(out), "--points", "40000"],
+                       capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    c = json.loads(out.read_text())
+    assert c["reference"] == {"planes": 2, "area_m2": pytest.approx(6.0)}
+    assert c["result"] == {"planes": 1, "area_m2": pytest.approx(4.0)}
+    assert c["area_share"] == pytest.approx(2 / 3)
+    g = c["geometry"]
+    assert g["precision"] == pytest.approx(100.0)  # every floor point within 10 cm of the floor
+    assert 60 < g["recall"] < 72  # the wall's third of the points (less its foot) is missed
+    assert "66.7% of the reference" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "lab", "compare-planes", str(ref),
+                        str(tmp_path / "nope")], capture_output=True, text=True, timeout=60,
+                       check=False)
+    assert r.returncode == 1 and "nope" in r.stderr
