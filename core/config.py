@@ -18,6 +18,7 @@ import math
 import typing
 from dataclasses import dataclass, field
 
+from .depth import MAX_DEPTH_M
 from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 
 PAPER_PLANAR_THRESHOLD = 0.25  # docs/METHOD.md, Fusion: the planar mask
@@ -149,7 +150,7 @@ class ReconstructionConfig:
         "auto", "fill the stereo depth's unconfident pixels from the planes their colour segment's "
                 "confident pixels support, kept where other keyframes agree", label="Planar "
         "Completion", group="depth", choices=COMPLETION_CHOICES)
-    max_depth: float = option(5.0, "depth readings farther than this are ignored",
+    max_depth: float = option(MAX_DEPTH_M, "depth readings farther than this are ignored",
                               group="depth", unit="m", min=0.0, min_exclusive=True,
                               max=100.0, soft_max=10.0)
     min_depth_confidence: int = option(

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..cues.base import CUE_SIZE, CueProvider, PlaneCues, resize_inputs
 from ..cues.normals import backproject_at
+from ..depth import MAX_DEPTH_M
 from ..imageio import fit_width
 from .mlp import EmbeddingTrainer, KeyframeSamples, MLPParams, fit_offline, fit_online
 
@@ -43,7 +44,7 @@ SCHEDULES = ("offline", "online")
 @dataclass
 class AirplanesParams:
     cue_width: int = CUE_SIZE[0]  # cue resolution width; height keeps the input's aspect ratio
-    max_depth: float = 3.0        # pixels beyond this are not used to train the MLP
+    max_depth: float = MAX_DEPTH_M  # pixels beyond this are not used to train the MLP
     schedule: str = "offline"     # "offline" (default) or "online" (the paper's literal schedule)
     # Keyframes whose cues are computed at once, in threads: the training-free provider spends
     # most of its time in SLIC, OpenCV and numpy, which release the GIL (the same cues: each
@@ -105,7 +106,8 @@ def compute_cues(colors, depths, Ks, provider: CueProvider, params: AirplanesPar
                         np.stack(ks) if ks else np.zeros((0, 3, 3)), time.perf_counter() - t0)
 
 
-def training_samples(kc: KeyframeCues, poses, max_depth: float = 3.0) -> list[KeyframeSamples]:
+def training_samples(kc: KeyframeCues, poses,
+                     max_depth: float = MAX_DEPTH_M) -> list[KeyframeSamples]:
     """Per keyframe: world points, cue embeddings and camera normals of its usable pixels."""
     poses = np.asarray(poses, dtype=np.float64)
     if len(poses) != len(kc):

@@ -76,6 +76,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..depth import MAX_DEPTH_M
 from ..runtime import torch_threads
 
 
@@ -97,7 +98,7 @@ class MLPParams:
     # Partners per pixel within its frame: the frame's first A pixels (0: all pairs, the
     # paper's); see anchor_push_pull_loss and docs/METHOD.md, Embeddings.
     pairs_per_pixel: int = 32
-    max_depth: float = 3.0
+    max_depth: float = MAX_DEPTH_M
     # Online schedule (paper).
     iterations_per_keyframe: int = 10
     all_frames_below: int = 50

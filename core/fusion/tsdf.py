@@ -51,6 +51,7 @@ import numpy as np
 import torch
 
 from ..capture import inverse_intrinsics
+from ..depth import MAX_DEPTH_M
 from ..errors import EmptyResultError, MemoryBudgetError
 from ..runtime import GiB, default_memory_budget, torch_threads
 
@@ -59,7 +60,7 @@ from ..runtime import GiB, default_memory_budget, torch_threads
 class TSDFParams:
     voxel_size: float = 0.04  # metres
     trunc_voxels: float = 3.0  # truncation distance in voxels (3 x 4 cm = 12 cm)
-    max_depth: float = 3.0  # metres; deeper pixels are ignored
+    max_depth: float = MAX_DEPTH_M  # metres; deeper pixels are ignored
     weight_cap: float = 100.0
     memory_budget_bytes: int = field(default_factory=default_memory_budget)
     # Edge of the voxel blocks a frame updates. Changes speed, and which free-space voxels far
@@ -200,7 +201,7 @@ class TSDFVolume:
 
     @classmethod
     def from_dense(cls, origin, voxel_size: float, tsdf, weight, features=None, trunc=None,
-                   max_depth: float = 3.0, weight_cap: float = 100.0, block_voxels: int = 8,
+                   max_depth: float = MAX_DEPTH_M, weight_cap: float = 100.0, block_voxels: int = 8,
                    device=None) -> TSDFVolume:
         """A volume holding the given dense (X, Y, Z) arrays (padded with unobserved voxels to
         whole blocks); for tests and for volumes made elsewhere."""

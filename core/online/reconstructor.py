@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..depth import MAX_DEPTH_M
 from ..embeddings.airplanes import compute_cues, training_samples
 from ..embeddings.mlp import EmbeddingTrainer, MLPParams
 from ..errors import EmptyResultError
@@ -83,7 +84,7 @@ class OnlineReconstructor:
     planes: OnlinePlaneParams = field(default_factory=OnlinePlaneParams)
     provider: object = None
     device: str = "cpu"
-    max_depth: float = 3.0
+    max_depth: float = MAX_DEPTH_M
     grow_margin: float = 1.0  # metres added around a frame that reaches beyond the volume
     overlap_mlp: bool = True  # a keyframe's MLP update runs while the next one is fused and cued
     background_planes: bool = True  # planes updates in a worker thread, off the keyframe path

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import torch
 
+from core.config import ReconstructionConfig
+from core.depth import MAX_DEPTH_M
 from core.errors import EmptyResultError, MemoryBudgetError
 from core.fusion.tsdf import (
     TSDFParams,
@@ -100,7 +102,8 @@ def naive_dense(depths, Ks, poses, vol: TSDFVolume, band_only: bool):
 
 def test_params_defaults():
     p = TSDFParams()
-    assert p.voxel_size == 0.04 and p.trunc_voxels == 3 and p.max_depth == 3.0
+    assert p.voxel_size == 0.04 and p.trunc_voxels == 3 and p.max_depth == MAX_DEPTH_M
+    assert ReconstructionConfig().tsdf_params().max_depth == MAX_DEPTH_M  # one default
     assert p.weight_cap == 100 and abs(p.trunc - 0.12) < 1e-12
     assert 0 < p.memory_budget_bytes <= 4 * 2**30
     assert default_memory_budget() <= 4 * 2**30
@@ -128,7 +131,7 @@ def test_max_depth_is_respected():
         estimate_bounds(render([far_wall], pose())[None], K[None], pose()[None], max_depth=3.0)
     _, hi = estimate_bounds(d[None], K[None], pose()[None], max_depth=3.0)
     assert hi[2] == pytest.approx(2.0)
-    vol = fuse_tsdf(d[None], K[None], pose()[None], TSDFParams(), device="cpu")
+    vol = fuse_tsdf(d[None], K[None], pose()[None], TSDFParams(max_depth=3.0), device="cpu")
     centers = voxel_centers(vol)
     observed = vol.weight.numpy() > 0
     assert observed.any()
