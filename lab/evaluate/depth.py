@@ -27,6 +27,26 @@ def depth_errors(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray) -> dict:
     return out
 
 
+def binned_errors(pred: np.ndarray, gt: np.ndarray, masks: dict, edges) -> list[dict]:
+    """Per ground-truth depth bin ``[edges[i], edges[i + 1])``: {"lo", "hi"} and, for each named
+    mask of ``masks`` (e.g. stereo, completed), :func:`depth_errors` over its pixels in the bin
+    and the share of the bin's pixels (of the first mask, taken as all valid pixels) it covers.
+    Stereo depth error grows with the square of the depth, so the far bins show what a capture's
+    depth range costs."""
+    edges = [float(e) for e in edges]
+    first = next(iter(masks.values()))
+    rows = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        inside = (gt >= lo) & (gt < hi)
+        n = max(int((first & inside).sum()), 1)
+        row: dict = {"lo": lo, "hi": hi}
+        for name, m in masks.items():
+            sel = m & inside
+            row[name] = {**depth_errors(pred, gt, sel), "share": float(sel.sum() / n)}
+        rows.append(row)
+    return rows
+
+
 def depth_metrics(raw: np.ndarray, mask: np.ndarray, gt: np.ndarray,
                   max_depth: float = 5.0) -> dict:
     """Metrics of ``raw`` depth (N, H, W) against ``gt`` on all valid pixels ("all"), on those

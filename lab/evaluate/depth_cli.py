@@ -5,11 +5,12 @@ and scores the depth against the capture's own depth images (``gt/depth_clean`` 
 scene's depth is noisy): AbsRel, delta < 1.25, delta < 1.05 on every valid pixel and on the pixels
 the confidence mask keeps, and the fraction it keeps; then (``--completion on``, the default) the
 planar completion's depth, over all pixels and split by source (stereo, completed).
-``--color-intrinsics`` replaces the colour camera's intrinsics, as reconstruct's flag does (the
-reference depth is reprojected into the colour camera's pixels). ``--align`` also measures the
-shift between the depth images' discontinuities and the colour edges (for captures whose two
-sensors are not registered, e.g. 7-Scenes) and the error that shift alone causes. Exit codes: 0
-scored, 1 a capture failed, 2 bad command line.
+``--depth-bins 0,1,2,3,4,5`` also splits these by the reference depth (metres: each source's
+share of a bin's pixels and its AbsRel). ``--color-intrinsics`` replaces the colour camera's
+intrinsics, as reconstruct's flag does (the reference depth is reprojected into the colour
+camera's pixels). ``--align`` also measures the shift between the depth images' discontinuities
+and the colour edges (for captures whose two sensors are not registered, e.g. 7-Scenes) and the
+error that shift alone causes. Exit codes: 0 scored, 1 a capture failed, 2 bad command line.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 
 from core.errors import AirPlanesError
 
-from .depth import depth_errors, depth_metrics, pooled
+from .depth import binned_errors, depth_errors, depth_metrics, pooled
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-intrinsics", default="", metavar="FX,FY,CX,CY",
                    help="replace the colour camera's intrinsics, as reconstruct's flag does "
                         "(the reference depth is reprojected into the colour camera's pixels)")
+    p.add_argument("--depth-bins", default="", metavar="E0,E1,...",
+                   help="also score per reference-depth bin between these edges, in metres "
+                        "(e.g. 0,1,2,3,4,5)")
     p.add_argument("--json", metavar="OUT", help="write every scene's metrics here")
     return p
 
@@ -83,6 +87,11 @@ def evaluate_capture(path: str, args) -> dict:
            **depth_metrics(result.raw, result.mask, gt, args.max_depth),
            "photometric_only": depth_metrics(result.raw, result.confident, gt, args.max_depth),
            "seconds": result.seconds}
+    edges = parse_bins(args.depth_bins)
+    if edges:
+        valid = (gt > 0) & (gt <= args.max_depth) & np.isfinite(gt)
+        row["by_depth"] = binned_errors(result.raw, gt, {"all": valid,
+                                                         "stereo": valid & result.mask}, edges)
     if args.completion == "on":
         row["completion"] = completion_metrics(capture, keep, result, Ks, size, gt, args)
     if args.align:
@@ -112,8 +121,53 @@ def completion_metrics(capture, keep, result, Ks, size, gt, args) -> dict:
              "stereo": valid & (done.source == STEREO),
              "completed": valid & (done.source == COMPLETED)}
     n = max(int(valid.sum()), 1)
-    return {**{k: {**depth_errors(done.depths, gt, m), "share": float(m.sum() / n)}
-               for k, m in parts.items()}, "seconds": done.seconds}
+    out = {**{k: {**depth_errors(done.depths, gt, m), "share": float(m.sum() / n)}
+              for k, m in parts.items()}, "seconds": done.seconds}
+    edges = parse_bins(getattr(args, "depth_bins", ""))
+    if edges:
+        out["by_depth"] = binned_errors(done.depths, gt, {k: parts[k] for k in
+                                                          ("all", "stereo", "completed")}, edges)
+    return out
+
+
+def parse_bins(text: str) -> list[float]:
+    """``--depth-bins``'s edges (increasing metres), [] when not given."""
+    if not text:
+        return []
+    try:
+        edges = [float(e) for e in text.split(",")]
+    except ValueError:
+        raise SystemExit(f"--depth-bins: not numbers: {text!r}") from None
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise SystemExit(f"--depth-bins: need two or more increasing edges, got {text!r}")
+    return edges
+
+
+def pooled_bins(rows: list[list[dict]]) -> list[dict]:
+    """Pixel-weighted means of several captures' :func:`binned_errors` (same edges)."""
+    out = []
+    for parts in zip(*rows):
+        row: dict = {"lo": parts[0]["lo"], "hi": parts[0]["hi"]}
+        names = [k for k in parts[0] if k not in ("lo", "hi")]
+        n_bin = sum(p[names[0]]["pixels"] for p in parts)
+        for k in names:
+            w = np.array([p[k]["pixels"] for p in parts], float)
+            row[k] = {m: float(np.nansum([p[k][m] * wi for p, wi in zip(parts, w)]) / w.sum())
+                      if w.sum() else float("nan") for m in ("abs_rel", "delta_1.05")}
+            row[k].update(pixels=int(w.sum()), share=float(w.sum() / max(n_bin, 1)))
+        out.append(row)
+    return out
+
+
+def fmt_bins(bins: list[dict]) -> str:
+    """One line per depth bin: each source's share of the bin's pixels and its AbsRel."""
+    lines = []
+    for b in bins:
+        cells = [f"{k} {b[k]['share']:.3f} AbsRel {b[k]['abs_rel']:.3f}"
+                 for k in b if k not in ("lo", "hi", "all")]
+        lines.append(f"    {b['lo']:g}-{b['hi']:g} m ({b['all']['pixels']} px): "
+                     + " | ".join(cells))
+    return "\n".join(lines)
 
 
 def fmt_completion(c: dict) -> str:
@@ -155,6 +209,11 @@ def main(argv: list[str]) -> int:
         rows.append(row)
         print(f"{Path(path).name} | {row['keyframes']} | {fmt(row)} | "
               f"{row['seconds']['per_keyframe']:.2f}", flush=True)
+        if "by_depth" in row:
+            print(f"  stereo by reference depth:\n{fmt_bins(row['by_depth'])}", flush=True)
+        if "by_depth" in row.get("completion", {}):
+            print(f"  with completion by reference depth:\n"
+                  f"{fmt_bins(row['completion']['by_depth'])}", flush=True)
         if "completion" in row:
             print(f"  with planar completion ({row['completion']['seconds']['per_keyframe']:.2f} "
                   f"s/keyframe): {fmt_completion(row['completion'])}", flush=True)
@@ -171,6 +230,14 @@ def main(argv: list[str]) -> int:
         if all("completion" in r for r in rows):
             total["completion"] = pooled_completion(rows)
             print(f"  pooled with planar completion: {fmt_completion(total['completion'])}")
+        if all("by_depth" in r for r in rows):
+            total["by_depth"] = pooled_bins([r["by_depth"] for r in rows])
+            print(f"  pooled stereo by reference depth:\n{fmt_bins(total['by_depth'])}")
+            if all("by_depth" in r.get("completion", {}) for r in rows):
+                total["completion"]["by_depth"] = pooled_bins(
+                    [r["completion"]["by_depth"] for r in rows])
+                print(f"  pooled with completion by reference depth:\n"
+                      f"{fmt_bins(total['completion']['by_depth'])}")
         if args.json:
             Path(args.json).write_text(json.dumps({"pooled": total, "captures": rows}, indent=1))
     return 1 if failed else 0

@@ -16,7 +16,7 @@ from core.depth.mvs.params import MVSParams
 from core.depth.mvs.stereo import stereo_depths
 from core.depth.mvs.sweep import choose_chunk
 from core.errors import MemoryBudgetError
-from lab.evaluate.depth import depth_metrics
+from lab.evaluate.depth import binned_errors, depth_metrics
 
 SIZE = (128, 96)
 K = np.array([[100.0, 0, 63.5], [0, 100.0, 47.5], [0, 0, 1]])
@@ -100,6 +100,35 @@ def test_depth_on_textured_planes_is_accurate(scene, result):
     assert textured["all"]["abs_rel"] < 0.02  # every textured pixel, before any mask
     assert textured["masked"]["abs_rel"] < 0.015 and textured["masked"]["delta_1.05"] > 0.93
     assert textured["kept"] > 0.5
+
+
+def test_depth_bins_split_the_metrics_by_reference_depth(scene, result):
+    """lab evaluate-depth --depth-bins: the bins partition the pixels, and their pixel-weighted
+    AbsRel is the unbinned one; the wall (3 m) and the floor's near part land in their bins."""
+    from lab.evaluate.depth_cli import parse_bins, pooled_bins
+
+    gt, _ = _regions(scene)
+    valid = gt > 0
+    masks = {"all": valid, "stereo": valid & result.mask}
+    bins = binned_errors(result.raw, gt, masks, parse_bins("0,2,2.9,3.1,9"))
+    assert [b["lo"] for b in bins] == [0, 2, 2.9, 3.1]
+    for name, m in masks.items():
+        whole = depth_metrics(result.raw, m, gt)["masked"]
+        assert sum(b[name]["pixels"] for b in bins) == whole["pixels"]
+        pooled = sum(b[name]["abs_rel"] * b[name]["pixels"] for b in bins if b[name]["pixels"])
+        assert pooled / whole["pixels"] == pytest.approx(whole["abs_rel"], rel=1e-9)
+    wall = bins[2]
+    assert wall["all"]["pixels"] > bins[1]["all"]["pixels"] and wall["all"]["share"] == 1.0
+    assert 0 < wall["stereo"]["share"] < 1  # the flat part of the wall is not confident
+    assert wall["stereo"]["abs_rel"] < 0.015
+    twice = pooled_bins([bins, bins])  # two captures alike: the same means, twice the pixels
+    assert twice[2]["stereo"]["abs_rel"] == pytest.approx(wall["stereo"]["abs_rel"])
+    assert twice[2]["stereo"]["pixels"] == 2 * wall["stereo"]["pixels"]
+    empty = binned_errors(result.raw, gt, masks, [50.0, 60.0])
+    assert np.isnan(pooled_bins([empty, empty])[0]["stereo"]["abs_rel"])
+    for bad in ("3", "1,1", "2,1", "a,b"):
+        with pytest.raises(SystemExit):
+            parse_bins(bad)
 
 
 def test_confidence_masks_textureless_and_wrong_depth(scene, result):
