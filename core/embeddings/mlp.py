@@ -303,6 +303,24 @@ class Adam:
     def step(self) -> None:
         """One update of every parameter that has a gradient."""
         b1, b2, lr, eps = self.beta1, self.beta2, self.lr, self.eps
+        have = [i for i, q in enumerate(self.params) if q.grad is not None]
+        if have and len({self.steps[i] for i in have}) == 1:
+            # All at the same step (the trainer's case): the same per-tensor operations, each
+            # one call over the list (``torch._foreach_*``: a loop in C++ on the CPU, the same
+            # kernels, the same bits).
+            qs, gs = [self.params[i] for i in have], [self.params[i].grad for i in have]
+            ms, vs = [self.exp_avg[i] for i in have], [self.exp_avg_sq[i] for i in have]
+            step = self.steps[have[0]] + 1.0
+            for i in have:
+                self.steps[i] = step
+            torch._foreach_lerp_(ms, gs, 1 - b1)
+            torch._foreach_mul_(vs, b2)
+            torch._foreach_addcmul_(vs, gs, gs, value=1 - b2)
+            denom = torch._foreach_sqrt(vs)
+            torch._foreach_div_(denom, (1 - b2 ** step) ** 0.5)
+            torch._foreach_add_(denom, eps)
+            torch._foreach_addcdiv_(qs, ms, denom, value=-(lr / (1 - b1 ** step)))
+            return
         for i, q in enumerate(self.params):
             g = q.grad
             if g is None:
@@ -359,6 +377,9 @@ class EmbeddingTrainer:
         self._pool_rng = np.random.default_rng(p.seed)
         self.offsets: list[int] = []
         self.counts: list[int] = []
+        # the same as int64 tensors, for the per-iteration sampling (not rebuilt from the lists)
+        self._offsets_t = torch.zeros(0, dtype=torch.int64)
+        self._counts_t = torch.zeros(0, dtype=torch.int64)
         self._size = 0
         self._dim = None
         self._buf = None  # (cap, 3 + D + 3) float32
@@ -404,6 +425,8 @@ class EmbeddingTrainer:
             self._buf[self._size:need] = torch.from_numpy(rows).to(self.device)
         self.offsets.append(self._size)
         self.counts.append(len(rows))
+        self._offsets_t = torch.as_tensor(self.offsets, dtype=torch.int64)
+        self._counts_t = torch.as_tensor(self.counts, dtype=torch.int64)
         self._size = need
         return len(self.counts) - 1
 
@@ -425,8 +448,8 @@ class EmbeddingTrainer:
         """``pixels_per_frame`` random pixels of each frame: points (F,P,3), cues (F,P,D),
         normals (F,P,3), valid (F,P) (False only for empty frames)."""
         P = self.params.pixels_per_frame
-        offs = torch.as_tensor(self.offsets, dtype=torch.int64)[frame_ids]
-        cnts = torch.as_tensor(self.counts, dtype=torch.int64)[frame_ids]
+        offs = self._offsets_t[frame_ids]
+        cnts = self._counts_t[frame_ids]
         r = torch.rand((len(frame_ids), P), generator=self.generator)
         idx = offs[:, None] + (r * cnts[:, None]).long().clamp_max((cnts - 1).clamp_min(0)[:, None])
         rows = self._buf[idx.to(self.device)]
@@ -450,8 +473,7 @@ class EmbeddingTrainer:
         """One Adam iteration on the given keyframes (one forward pass for all of them)."""
         p = self.params
         frame_ids = torch.as_tensor(frame_ids, dtype=torch.int64).reshape(-1)
-        cnts = torch.as_tensor(self.counts, dtype=torch.int64)
-        frame_ids = frame_ids[cnts[frame_ids] > 0]
+        frame_ids = frame_ids[self._counts_t[frame_ids] > 0]
         if frame_ids.numel() == 0:
             return float("nan")
         pts, x, nrm, _valid = self.sample(frame_ids)
