@@ -517,3 +517,56 @@ def test_union_fits_kept_between_merge_rounds_are_fresh_fits():
         ea, eb, dsum, cnt, jcnt, cache = _aggregate_edges(
             new_id[ea], new_id[eb], dsum, cnt, jcnt, cache, alone[ea] & alone[eb])
     assert reused > 100
+
+
+# -- SLIC ------------------------------------------------------------------------------------
+
+
+def _slic_features(seed: int = 3) -> np.ndarray:
+    """A (H, W, 7) float64 stack like the cues' (Lab, normals x 20, log depth x 40): a poster on a
+    shaded wall, a perpendicular wall, noise."""
+    g = np.random.default_rng(seed)
+    lab = wall_image(poster=True, shading=True, seed=seed) * 100
+    depth = np.where(np.arange(W)[None, :] < 170, plane_depth(WALL_N, WALL_D),
+                     plane_depth((1.0, 0.0, -0.4), 1.2))
+    normals, _ = normals_from_depth(kinect_noise(depth, seed), K)
+    logz = np.log(np.where(depth > 0, depth, 1.0))
+    feats = np.concatenate([lab, normals * 20, (logz * 40)[..., None]], -1).astype(np.float64)
+    return feats + g.normal(0, 0.5, feats.shape)
+
+
+def test_slic_labels_at_window_two_are_skimages_slic_bit_for_bit():
+    from skimage.segmentation import slic
+
+    from core.cues.training_free import slic_labels
+
+    for seed in (3, 4):
+        feats = _slic_features(seed)
+        span = float(feats.max() - feats.min())
+        for iterations in (1, 6):
+            want = slic(feats, n_segments=300, compactness=10 / span, max_num_iter=iterations,
+                        channel_axis=-1, convert2lab=False, enforce_connectivity=True,
+                        start_label=0)
+            got = slic_labels(feats, 300, 10 / span, iterations, 2.0)
+            assert got.shape == (H, W) and np.array_equal(got, want)
+
+
+def test_slic_labels_with_a_smaller_window_label_every_pixel():
+    from skimage.util import regular_grid
+
+    from core.cues.training_free import _window_count, slic_labels
+
+    feats = _slic_features()
+    span = float(feats.max() - feats.min())
+    full = slic_labels(feats, 300, 10 / span, 6, 2.0)
+    # 300 centres on 256x192: grid step 13, so window 1 searches +-14 pixels (7-pixel steps)
+    count = _window_count((1, H, W), 300, 7)
+    assert max(s.step for s in regular_grid((1, H, W), count)[1:]) <= 7
+    assert max(s.step for s in regular_grid((1, H, W), count - 1)[1:]) > 7
+    for window in (1.0, 1.5, 0.3):  # 0.3: +-4 pixels, most pixels reached by no centre
+        got = slic_labels(feats, 300, 10 / span, 6, window)
+        assert got.shape == (H, W) and got.min() == 0
+        assert not np.array_equal(got, full)
+        sizes = np.bincount(got.ravel())
+        assert (sizes > 0).all()  # labels 0..S-1, no gaps
+        assert 0.5 * (full.max() + 1) < len(sizes) < 1.5 * (full.max() + 1)
