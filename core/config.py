@@ -170,6 +170,10 @@ class ReconstructionConfig:
         0.5, "TSDF weight of a completed pixel against a stereo pixel's 1, on stereo depth "
              "(--depth mvs; sensor depth weighs every pixel 1)", group="fusion", min=0.0,
         max=100.0)
+    stereo_weight_depth: float = option(
+        2.0, "on stereo depth: a pixel farther than this weighs (this / its depth)^2 in the TSDF, "
+             "at least 0.05 (stereo error grows with the square of the depth; 0: off)",
+        group="fusion", unit="m", min=0.0, max=100.0)
     stereo_smoothing: float = option(
         0.7, "on stereo depth: smooth the fused TSDF by a Gaussian of this many voxels before "
              "meshing (weighted by the fusion weights; 0: off)", group="fusion", min=0.0,

@@ -157,11 +157,11 @@ def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, feature
     from .fusion.tsdf import fuse_tsdf
 
     weights = None
-    if frames.source is not None and config.stereo_completed_weight != 1.0:
-        from .depth.completion.params import COMPLETED
+    if frames.source is not None:  # stereo depth (docs/METHOD.md, Fusion)
+        from .fusion.weights import stereo_weights
 
-        weights = [np.where(s == COMPLETED, np.float32(config.stereo_completed_weight),
-                            np.float32(1.0)) for s in frames.source]
+        weights = stereo_weights(frames.depths, frames.source, config.stereo_completed_weight,
+                                 config.stereo_weight_depth)
     return fuse_tsdf(frames.depths, frames.Ks, frames.poses, config.tsdf_params(),
                      features=features, device=device, progress=progress.update,
                      weights=weights)
