@@ -260,8 +260,10 @@ class _AnchorPushPull(torch.autograd.Function):
     sum_j h_ij (e_i - e_j)`` for every pixel and, for an anchor ``j``, ``+= sum_i h_ij (e_j -
     e_i)`` (the pairs are not symmetric). Distances come from one ``bmm``; about a dozen passes
     over the (F, P, A) tensor and two more ``bmm``, about half the time of autograd over the same
-    expression (:func:`anchor_push_pull_loss_reference`). ``d`` is at least 1e-6 (as the
-    reference's ``clamp(d^2, 1e-12)``), so coincident embeddings get a bounded gradient.
+    expression (:func:`anchor_push_pull_loss_reference`). As there, ``d^2`` is clamped at 1e-12
+    and a clamped pair gives no gradient: ``d^2`` from the ``bmm`` loses its digits to
+    cancellation, so a pull pair 1e-3 apart can come out clamped, and ``(e_i - e_j) / 1e-6``
+    would weigh it a thousand times a normal pair.
     """
 
     @staticmethod
@@ -272,7 +274,9 @@ class _AnchorPushPull(torch.autograd.Function):
         one = torch.ones_like(sq)
         lhs = torch.cat([e, sq, one], -1)
         rhs = torch.cat([-2.0 * ea, one[:, :A], sq[:, :A]], -1)
-        d = torch.bmm(lhs, rhs.transpose(1, 2)).clamp_(min=1e-12).sqrt_()
+        d = torch.bmm(lhs, rhs.transpose(1, 2))
+        live = d >= 1e-12  # the reference's clamp passes no gradient below it
+        d = d.clamp_(min=1e-12).sqrt_()
         a = 1.0 / max(float(pull.sum()), 1.0)
         loss = torch.dot(d.view(-1), pull.reshape(-1)) * a
         h = torch.sub(t_p, d).clamp_(min=0)
@@ -281,8 +285,9 @@ class _AnchorPushPull(torch.autograd.Function):
         else:
             b = 1.0 / max(float(push.sum()), 1.0)
         loss = loss + torch.dot(h.view(-1), push.reshape(-1)) * b
-        # h <- (dL/dd) / d, in place: sign(hinge) * push * (-b) + a * pull, over d
-        h.sign_().mul_(push).mul_(-b).add_(pull, alpha=a).div_(d)
+        # h <- (dL/dd) / d, in place: sign(hinge) * push * (-b) + a * pull, over d, 0 where
+        # clamped
+        h.sign_().mul_(push).mul_(-b).add_(pull, alpha=a).div_(d).mul_(live)
         grad = h.sum(-1, keepdim=True) * e - torch.bmm(h, ea)
         grad[:, :A] += h.sum(1).unsqueeze(-1) * ea - torch.bmm(h.transpose(1, 2), e)
         ctx.save_for_backward(grad)

@@ -227,6 +227,18 @@ def test_fused_anchor_loss_matches_its_autograd_reference():
         anchor_push_pull_loss(e0, p0, q0, 1.0, "mean")
 
 
+def test_fused_anchor_loss_gives_clamped_pairs_no_gradient():
+    """Two unit embeddings 1e-4 apart: in float32 their squared distance from the bmm cancels to
+    0, below the 1e-12 clamp, although they differ. Like the autograd reference, the pair gives
+    no gradient (its difference over the clamped 1e-6 would weigh it like 100 normal pairs)."""
+    e = torch.tensor([[[1.0, 0.0, 0.0], [1.0, 1e-4, 0.0]]])
+    pull, push = torch.tensor([[[0.0], [1.0]]]), torch.zeros(1, 2, 1)
+    e1, e2 = e.clone().requires_grad_(), e.clone().requires_grad_()
+    (g1,) = torch.autograd.grad(anchor_push_pull_loss(e1, pull, push), e1)
+    (g2,) = torch.autograd.grad(anchor_push_pull_loss_reference(e2, pull, push), e2)
+    assert torch.equal(g2, torch.zeros_like(g2)) and torch.equal(g1, g2)
+
+
 def test_anchor_loss_estimates_the_all_pairs_loss():
     """On random pixels the 32-anchor loss is within a few percent of the all-pairs loss (each
     anchor pair is a uniform draw among a frame's pairs), at 32/400 of the pairs."""
