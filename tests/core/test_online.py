@@ -142,12 +142,10 @@ def test_online_run_writes_partials_atomically_and_a_final_result(repo_root, box
     final = _check_result(out, partial=False)
     assert not (out / "partials").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".staging")]
-    # Stable ids: most of the area of the large planes seen at keyframe 4 keeps its track ids at
-    # keyframe 6 (area, not a count: whether one or two of the six planes lose their id moves
-    # with float rounding in the MLP's fit; seeds 0-3 keep 0.80-0.90 of it, an id-less tracker 0).
-    area4 = {p["track_id"]: p["area"] for p in seen[1][1]["planes"] if p["area"] > 1.0}
+    # Stable ids: the large planes seen at keyframe 4 keep their track ids at keyframe 6.
+    tracks4 = {p["track_id"] for p in seen[1][1]["planes"] if p["area"] > 1.0}
     tracks6 = {p["track_id"] for p in final["planes"]}
-    assert area4 and sum(a for t, a in area4.items() if t in tracks6) >= 0.75 * sum(area4.values())
+    assert tracks4 and len(tracks4 & tracks6) >= len(tracks4) - 1
     online = final["report"]["online"]
     assert len(online["keyframe_seconds"]) == 6
     assert {"fusion", "cues", "mlp", "mesh", "clustering", "total"} <= set(online["summary_ms"])
