@@ -252,72 +252,14 @@ def anchor_pair_masks(x: torch.Tensor, n: torch.Tensor, anchors: int, t_e: float
     return pull, push
 
 
-class _AnchorPushPull(torch.autograd.Function):
-    """:class:`_PushPull` over the anchor pairs ``(i, j < A)``: the loss with its gradient
-    computed analytically in the forward pass.
-
-    With ``d_ij = ||e_i - e_j||`` (``j < A``) and ``h_ij = (dL/dd_ij) / d_ij``, ``dL/de_i =
-    sum_j h_ij (e_i - e_j)`` for every pixel and, for an anchor ``j``, ``+= sum_i h_ij (e_j -
-    e_i)`` (the pairs are not symmetric). Distances come from one ``bmm``; about a dozen passes
-    over the (F, P, A) tensor and two more ``bmm``, about half the time of autograd over the same
-    expression (:func:`anchor_push_pull_loss_reference`). As there, ``d^2`` is clamped at 1e-12
-    and a clamped pair gives no gradient: ``d^2`` from the ``bmm`` loses its digits to
-    cancellation, so a pull pair 1e-3 apart can come out clamped, and ``(e_i - e_j) / 1e-6``
-    would weigh it a thousand times a normal pair.
-    """
-
-    @staticmethod
-    def forward(ctx, e, pull, push, t_p, violating_only=False):
-        A = pull.shape[2]
-        ea = e[:, :A]
-        sq = (e * e).sum(-1, keepdim=True)
-        one = torch.ones_like(sq)
-        lhs = torch.cat([e, sq, one], -1)
-        rhs = torch.cat([-2.0 * ea, one[:, :A], sq[:, :A]], -1)
-        d = torch.bmm(lhs, rhs.transpose(1, 2))
-        live = d >= 1e-12  # the reference's clamp passes no gradient below it
-        d = d.clamp_(min=1e-12).sqrt_()
-        a = 1.0 / max(float(pull.sum()), 1.0)
-        loss = torch.dot(d.view(-1), pull.reshape(-1)) * a
-        h = torch.sub(t_p, d).clamp_(min=0)
-        if violating_only:  # mean over the push pairs closer than t_p only
-            b = 1.0 / max(float(torch.count_nonzero((h > 0).logical_and_(push > 0))), 1.0)
-        else:
-            b = 1.0 / max(float(push.sum()), 1.0)
-        loss = loss + torch.dot(h.view(-1), push.reshape(-1)) * b
-        # h <- (dL/dd) / d, in place: sign(hinge) * push * (-b) + a * pull, over d, 0 where
-        # clamped
-        h.sign_().mul_(push).mul_(-b).add_(pull, alpha=a).div_(d).mul_(live)
-        grad = h.sum(-1, keepdim=True) * e - torch.bmm(h, ea)
-        grad[:, :A] += h.sum(1).unsqueeze(-1) * ea - torch.bmm(h.transpose(1, 2), e)
-        ctx.save_for_backward(grad)
-        return loss
-
-    @staticmethod
-    def backward(ctx, grad_out):
-        (grad,) = ctx.saved_tensors
-        return grad_out * grad, None, None, None, None
-
-
 def anchor_push_pull_loss(e: torch.Tensor, pull: torch.Tensor, push: torch.Tensor,
                           t_p: float = 1.0, push_mean: str = "all") -> torch.Tensor:
     """:func:`push_pull_loss` over the pairs of :func:`anchor_pair_masks`: ``e`` (F, P, C),
-    ``pull``/``push`` (F, P, A) 0/1 float32.
+    ``pull``/``push`` (F, P, A).
 
     A pair ``(i, j)`` with ``j < A`` is a uniform draw among a frame's pairs, so the means over
-    these pairs estimate the means over all pairs, at ``A / P`` of the cost. Differentiable in
-    ``e`` (:class:`_AnchorPushPull`; :func:`anchor_push_pull_loss_reference` is the plain
-    autograd version)."""
-    if push_mean not in ("all", "violating"):
-        raise ValueError(f"push_mean must be 'all' or 'violating', got {push_mean!r}")
-    return _AnchorPushPull.apply(e, pull.to(torch.float32), push.to(torch.float32), float(t_p),
-                                 push_mean == "violating")
-
-
-def anchor_push_pull_loss_reference(e: torch.Tensor, pull: torch.Tensor, push: torch.Tensor,
-                                    t_p: float = 1.0, push_mean: str = "all") -> torch.Tensor:
-    """The same loss written directly with autograd (slower; for tests): distances from one
-    ``bmm``, autograd over (F, P, A) tensors."""
+    these pairs estimate the means over all pairs, at ``A / P`` of the cost; distances are one
+    ``bmm`` (no gathers), autograd over (F, P, A) tensors."""
     if push_mean not in ("all", "violating"):
         raise ValueError(f"push_mean must be 'all' or 'violating', got {push_mean!r}")
     ea = e[:, :pull.shape[2]]
@@ -660,5 +602,4 @@ __all__ = [
     "push_pull_loss_reference",
     "anchor_pair_masks",
     "anchor_push_pull_loss",
-    "anchor_push_pull_loss_reference",
 ]

@@ -14,7 +14,6 @@ from core.embeddings.mlp import (
     MLPParams,
     anchor_pair_masks,
     anchor_push_pull_loss,
-    anchor_push_pull_loss_reference,
     fit_offline,
     fit_online,
     online_iterations,
@@ -197,46 +196,6 @@ def test_anchor_loss_is_the_loss_over_the_anchor_columns():
             assert torch.allclose(fast, ref, atol=1e-5)
             assert torch.allclose(g1, g2, atol=1e-5)
         assert torch.isfinite(g1).all() and g1.abs().sum() > 0
-
-
-def test_fused_anchor_loss_matches_its_autograd_reference():
-    """The anchor loss with its analytic gradient (_AnchorPushPull) gives the autograd
-    expression's value and gradient (float rounding apart) on an iteration's shapes, for both
-    push means, with pulls, satisfied and violated pushes all present; coincident embeddings give
-    a finite gradient; a gradient that skipped the anchors' own term would fail here."""
-    g, x, n = _cue_batch(8, 400, seed=3)
-    pull, push = anchor_pair_masks(x, n, 32)
-    e0 = torch.randn(8, 400, 3, generator=g) * 0.6
-    for mean in ("all", "violating"):
-        e1, e2 = e0.clone().requires_grad_(), e0.clone().requires_grad_()
-        fast = anchor_push_pull_loss(e1, pull, push, 1.0, mean)
-        ref = anchor_push_pull_loss_reference(e2, pull, push, 1.0, mean)
-        (g1,), (g2,) = torch.autograd.grad(fast, e1), torch.autograd.grad(ref, e2)
-        assert 0 < float(fast.detach()) and torch.allclose(fast, ref, rtol=1e-5)
-        scale = float(g2.abs().max())
-        assert scale > 0 and float((g1 - g2).abs().max()) < 1e-4 * scale
-        # the anchors' rows get both terms: without the second, their gradient is off
-        assert float((g1[:, :32] - g2[:, :32]).abs().max()) < 1e-4 * scale
-    e0 = torch.zeros(1, 4, 3, requires_grad=True)
-    p0, q0 = anchor_pair_masks(torch.zeros(1, 4, 3), torch.tensor([[[0, 0, 1.0]] * 4]), 2)
-    loss = anchor_push_pull_loss(e0, p0, q0)
-    loss.backward()
-    ref = anchor_push_pull_loss_reference(e0.detach(), p0, q0)
-    assert torch.isfinite(e0.grad).all() and abs(float(loss.detach()) - float(ref)) < 1e-9
-    with pytest.raises(ValueError):
-        anchor_push_pull_loss(e0, p0, q0, 1.0, "mean")
-
-
-def test_fused_anchor_loss_gives_clamped_pairs_no_gradient():
-    """Two unit embeddings 1e-4 apart: in float32 their squared distance from the bmm cancels to
-    0, below the 1e-12 clamp, although they differ. Like the autograd reference, the pair gives
-    no gradient (its difference over the clamped 1e-6 would weigh it like 100 normal pairs)."""
-    e = torch.tensor([[[1.0, 0.0, 0.0], [1.0, 1e-4, 0.0]]])
-    pull, push = torch.tensor([[[0.0], [1.0]]]), torch.zeros(1, 2, 1)
-    e1, e2 = e.clone().requires_grad_(), e.clone().requires_grad_()
-    (g1,) = torch.autograd.grad(anchor_push_pull_loss(e1, pull, push), e1)
-    (g2,) = torch.autograd.grad(anchor_push_pull_loss_reference(e2, pull, push), e2)
-    assert torch.equal(g2, torch.zeros_like(g2)) and torch.equal(g1, g2)
 
 
 def test_anchor_loss_estimates_the_all_pairs_loss():
