@@ -57,8 +57,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from skimage.segmentation._slic import _enforce_label_connectivity_cython, _slic_cython
-from skimage.util import regular_grid
+from skimage.segmentation import slic
 
 from .base import PlaneCues, check_inputs, lattice_codes
 from .normals import backproject, max_normal_curvature, normals_from_depth, weighted_points
@@ -73,7 +72,6 @@ class TrainingFreeParams:
     n_segments: int = 300
     compactness: float = 10.0
     slic_iterations: int = 6
-    slic_window: float = 2.0        # search window half-width in grid steps (2 = skimage's)
     normal_weight: float = 20.0     # Lab units per unit normal difference
     depth_weight: float = 40.0      # Lab units per unit of log depth
     # Merging.
@@ -540,86 +538,11 @@ def superpixels(color: np.ndarray, depth: np.ndarray, normals: np.ndarray,
     # skimage rescales the whole stack to [0, 1]; scale the compactness (given in Lab units) alike.
     # No ``mask=``: skimage then seeds with k-means (slow); pixels without depth are cut out below.
     span = float(feats.max() - feats.min()) or 1.0
-    lbl = slic_labels(feats, params.n_segments, params.compactness / span,
-                      params.slic_iterations, params.slic_window)
+    lbl = slic(feats, n_segments=params.n_segments, compactness=params.compactness / span,
+               max_num_iter=params.slic_iterations, channel_axis=-1, convert2lab=False,
+               enforce_connectivity=True, start_label=0)
     lbl = np.where(valid, lbl, -1)
     return lbl.astype(np.int32)
-
-
-_FAR = -1e9  # a centre this far off the image has an empty search window
-
-
-def _window_count(shape: tuple, count: int, half_step: int) -> int:
-    """The fewest grid points whose ``regular_grid`` step is at most ``half_step`` on both image
-    axes (skimage's SLIC searches two of those steps either side of a centre)."""
-    def step(n: int) -> int:
-        return max(int(s.step or 1) for s in regular_grid(shape, n)[1:])
-    lo, hi = count, count
-    while step(hi) > half_step:
-        lo, hi = hi, hi * 2
-    while lo < hi:
-        mid = (lo + hi) // 2
-        lo, hi = (mid + 1, hi) if step(mid) > half_step else (lo, mid)
-    return hi
-
-
-def slic_labels(feats: np.ndarray, n_segments: int, compactness: float, iterations: int,
-                window: float = 2.0) -> np.ndarray:
-    """(H, W) int64 SLIC labels of the (H, W, C) float64 feature stack, from 0.
-
-    ``window`` 2: bit for bit ``skimage.segmentation.slic(feats, n_segments, compactness,
-    max_num_iter=iterations, channel_axis=-1, convert2lab=False, start_label=0)`` (the same
-    rescaling, grid, k-means and connectivity code). A smaller ``window`` searches that many grid
-    steps either side of each centre instead of skimage's two (SLIC's paper: one), for fewer
-    distance evaluations: skimage's k-means sizes its window by the number of centres, so the
-    centres are padded with ones off the image (empty windows) and run one iteration per call,
-    the padding reset in between; the mask (all ones) keeps a pixel that no window reached out of
-    the centre update, and such pixels take their nearest labelled pixel's label at the end.
-    """
-    imin, imax = feats.min(), feats.max()
-    image = feats.astype(np.float64, copy=True)
-    image -= imin
-    if imax != imin:
-        image /= imax - imin
-    image = image[np.newaxis]
-    shape = image.shape[:3]
-    grid = regular_grid(shape, n_segments)
-    zz, yy, xx = np.mgrid[:shape[0], :shape[1], :shape[2]]
-    centres = np.stack([zz[grid].ravel(), yy[grid].ravel(), xx[grid].ravel()], -1)
-    step = max(float(s.step) if s.step is not None else 1.0 for s in grid)
-    real = len(centres)
-    total = real
-    if window < 2:
-        half = max(1, int(np.ceil(window * step / 2)))
-        total = max(real, _window_count(shape, real, half))
-    segments = np.zeros((total, 3 + image.shape[3]))
-    segments[:real, :3] = centres
-    segments[real:, 1:3] = _FAR
-    image = np.ascontiguousarray(image * (1.0 / compactness))
-    spacing = np.ones(3)
-    if total == real:
-        labels = _slic_cython(image, None, segments, step, iterations, spacing, False,
-                              start_label=0, ignore_color=False)
-    else:
-        mask = np.ones(shape, np.uint8)
-        for _ in range(iterations):
-            labels = _slic_cython(image, mask, segments, step, 1, spacing, False,
-                                  start_label=0, ignore_color=False)
-            segments[real:] = 0
-            segments[real:, 1:3] = _FAR
-            dead = np.flatnonzero(~np.isfinite(segments[:real, 0]))  # a centre left empty
-            segments[dead] = 0
-            segments[dead, 1:3] = _FAR
-        missed = labels[0] < 0
-        if missed.any():
-            near = cv2.distanceTransformWithLabels(missed.astype(np.uint8), cv2.DIST_L2, 5,
-                                                   labelType=cv2.DIST_LABEL_PIXEL)[1]
-            lab_of = np.zeros(int(near.max()) + 1, np.int64)
-            lab_of[near[~missed]] = labels[0][~missed]
-            labels[0][missed] = lab_of[near[missed]]
-    size = int(np.prod(shape)) / real
-    return _enforce_label_connectivity_cython(labels, int(0.5 * size), int(3 * size),
-                                              start_label=0)[0]
 
 
 def segment_planes(color: np.ndarray, depth: np.ndarray, K: np.ndarray,
