@@ -124,7 +124,7 @@ class ReconstructionConfig:
         "", "the colour camera's intrinsics as FX,FY,CX,CY in pixels of the full-size colour "
             "images, replacing the capture's (depth keeps its own): 525,525,320,240 for 7-Scenes "
             "and other Kinect v1 captures, whose files give the depth camera's 585 (README, "
-            "Posed colour only); empty: the capture's", label="Colour Intrinsics",
+            "Use, Colour images only); empty: the capture's", label="Colour Intrinsics",
         group="capture", example="525,525,320,240")
     allow_outside_paths: bool = option(
         False, "let the capture's files name images outside the capture folder (absolute "

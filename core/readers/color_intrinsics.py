@@ -2,7 +2,7 @@
 
 Some captures store the depth camera's intrinsics for both images: 7-Scenes gives the Kinect v1
 depth camera's fx = fy = 585 for the colour images too, whose focal length is about 525 px
-(README, Colour-only captures). Multi-view stereo from such colour images is biased, and colour
+(README, Use, Colour images only). Multi-view stereo from such colour images is biased, and colour
 is put on the sensor depth at the wrong place. The override sets the colour intrinsics and keeps
 the depth images' own (their old K, scaled to their size), so the sensor depth is still
 unprojected with the depth camera's intrinsics and colour is warped into its pixels
