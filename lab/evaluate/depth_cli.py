@@ -87,7 +87,7 @@ def evaluate_capture(path: str, args) -> dict:
            **depth_metrics(result.raw, result.mask, gt, args.max_depth),
            "photometric_only": depth_metrics(result.raw, result.confident, gt, args.max_depth),
            "seconds": result.seconds}
-    edges = parse_bins(args.depth_bins)
+    edges = args.depth_edges
     if edges:
         valid = (gt > 0) & (gt <= args.max_depth) & np.isfinite(gt)
         row["by_depth"] = binned_errors(result.raw, gt, {"all": valid,
@@ -123,7 +123,7 @@ def completion_metrics(capture, keep, result, Ks, size, gt, args) -> dict:
     n = max(int(valid.sum()), 1)
     out = {**{k: {**depth_errors(done.depths, gt, m), "share": float(m.sum() / n)}
               for k, m in parts.items()}, "seconds": done.seconds}
-    edges = parse_bins(getattr(args, "depth_bins", ""))
+    edges = args.depth_edges
     if edges:
         out["by_depth"] = binned_errors(done.depths, gt, {k: parts[k] for k in
                                                           ("all", "stereo", "completed")}, edges)
@@ -195,7 +195,12 @@ def fmt(m: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:  # checked before any capture is read (exit 2, as for other bad flags)
+        args.depth_edges = parse_bins(args.depth_bins)
+    except SystemExit as exc:
+        parser.error(str(exc))
     rows, failed = [], 0
     print("capture | keyframes | all: AbsRel d<1.25 d<1.05 | masked: AbsRel d<1.25 d<1.05 | kept "
           "| s/keyframe")
