@@ -9,8 +9,11 @@ cheap enough to run every few keyframes:
    these cells: at most ``support_cell * sqrt(3) / 2`` bandwidths from the exact flat kernel.
 2. **Seeds**: the means of the occupied ``bandwidth``-cells (scikit-learn's ``bin_seeding``) with
    at least ``min_bin`` points; the ``max_seeds`` most populated when there are more.
-3. **Shift**: all seeds at once, ``(S, C)`` distance matrices, until no seed moves more than
-   ``tol * bandwidth`` or after ``iterations``.
+3. **Shift**: all seeds at once until no seed moves more than ``tol * bandwidth`` or after
+   ``iterations`` (a converged seed stops). A seed's window is summed over the support in the
+   ``3^C`` ``bandwidth``-cells around it only (support sorted by cell key, ``searchsorted`` ranges,
+   ``np.bincount`` sums in float64): the same flat kernel as a dense ``(S, B)`` distance matrix
+   at a few percent of its cost (docs/METHOD.md, Speed (#21)).
 4. **Modes**: converged seeds in order of how many points their window holds; a seed within
    ``bandwidth`` of a stronger kept mode is dropped (the only Python loop, over seeds: hundreds).
 5. **Assign**: every point to its nearest mode (chunked ``torch.cdist``).
@@ -18,6 +21,7 @@ cheap enough to run every few keyframes:
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,29 +56,77 @@ def _sq_dist(a: torch.Tensor, b: torch.Tensor, b_sq: torch.Tensor) -> torch.Tens
     return torch.addmm(b_sq[None, :], a, b.T, alpha=-2.0).add_((a * a).sum(1, keepdim=True))
 
 
-def _window_mass(seeds: torch.Tensor, support: torch.Tensor, support_sq: torch.Tensor,
-                 weight: torch.Tensor, bandwidth: float) -> torch.Tensor:
-    """(S, B) weights of the support inside each seed's window."""
-    return (_sq_dist(seeds, support, support_sq) < bandwidth * bandwidth).to(support.dtype) * weight
+def _cell_keys(cells: np.ndarray, lo: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """Row-major linear keys (N,) of integer grid cells (N, C) in a box from ``lo`` of ``span``."""
+    key = np.zeros(len(cells), np.int64)
+    for c in range(cells.shape[1]):  # over embedding channels (3), not points
+        key = key * span[c] + (cells[:, c] - lo[c])
+    return key
+
+
+class _Windows:
+    """Flat-kernel window sums over the support, from the support cells near each query only.
+
+    The support is sorted by the key of its ``bandwidth`` grid cell (the edge widened by 1e-4 so
+    that a point within ``bandwidth`` is never two cells away); a query's candidates are the
+    support in the 3^C cells around its own (along the last channel three cells are one key range,
+    so 3^(C-1) ``searchsorted`` ranges), and the window test is exact on them. A query costs its
+    neighbourhood (a few percent of the support), not a row of the whole (S, B) matrix. Sums are
+    accumulated in float64 (``np.bincount``)."""
+
+    def __init__(self, support: np.ndarray, weight: np.ndarray, bandwidth: float):
+        self.bandwidth = bandwidth
+        self.cell = bandwidth * (1.0 + 1e-4)
+        q = np.floor(support / self.cell).astype(np.int64)
+        self.lo, self.hi = q.min(0) - 1, q.max(0) + 1
+        self.span = self.hi - self.lo + 1
+        key = _cell_keys(q, self.lo, self.span)
+        order = np.argsort(key, kind="stable")
+        self.keys = key[order]
+        self.support = np.ascontiguousarray(support[order].T)  # (C, B), in key order
+        self.weight = np.asarray(weight, np.float64)[order]
+        self.weighted = self.support * self.weight  # (C, B) float64: weight x position
+        dims = support.shape[1]
+        stride = np.cumprod(np.concatenate([[1], self.span[1:][::-1]]))[::-1]
+        offsets = np.array(list(itertools.product((-1, 0, 1), repeat=dims - 1)), np.int64)
+        self.delta = (offsets.reshape(3 ** (dims - 1), dims - 1) * stride[: dims - 1]).sum(1)
+
+    def __call__(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mass (Q,), weighted sum (C, Q)), float64, of the support inside each query's window."""
+        q = np.clip(np.floor(queries / self.cell).astype(np.int64), self.lo, self.hi)
+        base = (_cell_keys(q, self.lo, self.span)[:, None] + self.delta).ravel()
+        start = np.searchsorted(self.keys, base - 1, "left")
+        n = np.searchsorted(self.keys, base + 1, "right") - start
+        per_query = n.reshape(len(queries), -1).sum(1)
+        query = np.repeat(np.arange(len(queries)), per_query)
+        pos = np.arange(len(query)) - np.repeat(np.cumsum(n) - n - start, n)
+        d2 = np.zeros(len(query), queries.dtype)
+        for c in range(queries.shape[1]):  # over embedding channels (3)
+            d2 += np.square(np.repeat(queries[:, c], per_query) - self.support[c][pos])
+        inside = np.flatnonzero(d2 < self.bandwidth * self.bandwidth)
+        query, pos = query[inside], pos[inside]
+        mass = np.bincount(query, self.weight[pos], len(queries))
+        total = np.stack([np.bincount(query, wc[pos], len(queries)) for wc in self.weighted])
+        return mass, total
 
 
 def _shift(seeds: torch.Tensor, support: torch.Tensor, weight: torch.Tensor, bandwidth: float,
            iterations: int, tol: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Flat-kernel mean-shift of ``seeds``; returns the modes and their window weights. Seeds
     that have converged (moved less than ``tol`` bandwidths) stop being shifted."""
-    seeds = seeds.clone()
-    support_sq = (support * support).sum(1)
-    active = torch.arange(len(seeds))
+    seeds = seeds.numpy().copy()
+    windows = _Windows(support.numpy(), weight.numpy(), bandwidth)
+    active = np.arange(len(seeds))
     for _ in range(iterations):
         s = seeds[active]
-        inside = _window_mass(s, support, support_sq, weight, bandwidth)
-        mass = inside.sum(1, keepdim=True)
-        new = torch.where(mass > 0, inside @ support / mass.clamp(min=1e-12), s)
+        mass, total = windows(s)
+        new = np.where(mass[:, None] > 0, (total / np.maximum(mass, 1e-12)).T, s).astype(s.dtype)
         seeds[active] = new
-        active = active[(new - s).norm(dim=1) >= tol * bandwidth]
+        active = active[np.linalg.norm(new - s, axis=1) >= tol * bandwidth]
         if len(active) == 0:
             break
-    return seeds, _window_mass(seeds, support, support_sq, weight, bandwidth).sum(1)
+    mass = windows(seeds)[0].astype(np.float32)
+    return torch.from_numpy(seeds), torch.from_numpy(mass)
 
 
 def _suppress(modes: torch.Tensor, mass: torch.Tensor, bandwidth: float) -> torch.Tensor:

@@ -48,6 +48,44 @@ def test_mean_shift_bandwidth_merges_close_clusters():
     assert len(modes) == 1 and (labels == 0).all()  # 0.1 apart: one mode at bandwidth 0.25
 
 
+def _dense_shift_reference(seeds, support, weight, bandwidth, iterations, tol):
+    """The flat-kernel shift over the whole (S, B) matrix, in float64 (what _shift's
+    neighbourhood sums must equal)."""
+    s, b, w = (np.asarray(a, np.float64) for a in (seeds, support, weight))
+    s = s.copy()
+    active = np.arange(len(s))
+    for _ in range(iterations):
+        d2 = ((s[active, None, :] - b[None]) ** 2).sum(2)
+        inside = (d2 < bandwidth * bandwidth) * w
+        mass = inside.sum(1, keepdims=True)
+        new = np.where(mass > 0, inside @ b / np.maximum(mass, 1e-12), s[active])
+        moved = np.linalg.norm(new - s[active], axis=1)
+        s[active] = new
+        active = active[moved >= tol * bandwidth]
+        if len(active) == 0:
+            break
+    mass = (((s[:, None, :] - b[None]) ** 2).sum(2) < bandwidth * bandwidth) @ w
+    return s, mass
+
+
+@pytest.mark.parametrize("dims", [3, 2])
+def test_mean_shift_neighbourhood_sums_equal_the_dense_kernel(dims):
+    from core.online.meanshift import _bin_means, _shift
+
+    rng = np.random.default_rng(5)
+    centres = rng.uniform(-2, 2, (12, dims))
+    x = centres[rng.integers(0, 12, 6000)] + rng.normal(0, 0.08, (6000, dims))
+    x = torch.as_tensor(x.astype(np.float32))
+    support, weight = _bin_means(x, 0.25 * 0.25)
+    seeds, _ = _bin_means(x, 0.25)
+    seeds = torch.cat([seeds, torch.tensor([[9.0] * dims])])  # far from all: an empty window
+    modes, mass = _shift(seeds, support, weight.float(), 0.25, 30, 1e-3)
+    ref_modes, ref_mass = _dense_shift_reference(seeds, support, weight, 0.25, 30, 1e-3)
+    np.testing.assert_allclose(modes.numpy(), ref_modes, atol=1e-5)
+    np.testing.assert_array_equal(mass.numpy(), ref_mass)
+    assert mass[-1] == 0 and (modes[-1] == 9.0).all()
+
+
 def test_hungarian_keeps_ids_under_a_permuted_relabelling():
     rng = np.random.default_rng(2)
     points = rng.uniform(0, 5, (4000, 3)).astype(np.float32)
