@@ -210,17 +210,34 @@ class _Workspace:
     system each time (page faults on every call); one buffer, grown when a larger block is asked
     for, avoids that. Not shared between threads: each :func:`sequential_ransac` call owns one."""
 
-    __slots__ = ("flat",)
+    __slots__ = ("flat", "views", "consts")
 
     def __init__(self) -> None:
         self.flat: torch.Tensor | None = None
+        self.views: dict[tuple[int, int, int], list[torch.Tensor]] = {}
+        self.consts: dict[float, torch.Tensor] = {}
 
     def blocks(self, count: int, h: int, v: int, device) -> list[torch.Tensor]:
-        """``count`` disjoint contiguous (h,v) float32 views."""
+        """``count`` disjoint contiguous (h,v) float32 views (kept for the next call of the same
+        shape: the staged scoring asks for the same few shapes on every plane)."""
         need = count * h * v
         if self.flat is None or self.flat.numel() < need or self.flat.device != device:
             self.flat = torch.empty(max(need, 1), dtype=torch.float32, device=device)
-        return [self.flat[k * h * v:(k + 1) * h * v].view(h, v) for k in range(count)]
+            self.views = {}
+        key = (count, h, v)
+        views = self.views.get(key)
+        if views is None:
+            views = [self.flat[k * h * v:(k + 1) * h * v].view(h, v) for k in range(count)]
+            if len(self.views) < 64:
+                self.views[key] = views
+        return views
+
+    def const(self, value: float) -> torch.Tensor:
+        """A 0-dim float32 tensor of ``value`` (for the one-pass ``c - x``), made once."""
+        c = self.consts.get(value)
+        if c is None:
+            c = self.consts[value] = torch.tensor(value, dtype=torch.float32)
+        return c
 
 
 def _out(work: list[torch.Tensor] | None, k: int) -> torch.Tensor | None:
@@ -363,6 +380,21 @@ def _numpy(a, dtype=None) -> np.ndarray:
     return a if dtype is None else a.astype(dtype, copy=False)
 
 
+def _builtin_kind(test: InlierTest) -> str | None:
+    return ("embedding" if test is embedding_inliers
+            else "geometry" if test is geometry_inliers else None)
+
+
+def _seed_rows(kind: str, verts: VertexSet) -> torch.Tensor:
+    """(N, K) contiguous seed-side terms of the built-in tests for each of ``verts``: normal,
+    offset ``d_s = -n . p``, and for the embedding test the embedding and ``|e|^2``."""
+    n = verts.normals
+    cols = [n, -(n * verts.points).sum(dim=1, keepdim=True)]
+    if kind == "embedding":
+        cols += [verts.embeddings, verts.embeddings_sq[:, None]]
+    return torch.cat(cols, dim=1).contiguous()
+
+
 class _Scorer:
     """Inlier counts of one plane's hypotheses (``seeds``) on vertex sets, for
     :func:`select_hypothesis`.
@@ -371,25 +403,27 @@ class _Scorer:
     ``|e_s|^2``) are packed once per plane into (H, K) rows, and a stage's survivors are one row
     gather; the per-block work is then the same float operations as the margin functions (so the
     same counts and masks) with far fewer tensor calls, which dominate on CPU at these sizes, in
-    the workspace's buffers. Other tests go through :func:`count_inliers` and the test itself."""
+    the workspace's buffers. Other tests go through :func:`count_inliers` and the test itself.
+
+    ``rows``: the seeds' rows when the caller has them (:func:`_seed_rows` of the whole pool,
+    gathered: the same floats); ``seed_index``: the seeds' pool indices, so that the exact scoring
+    of all hypotheses finds repeated seeds from them instead of comparing rows."""
 
     def __init__(self, test: InlierTest, seeds: VertexSet, params: GroupingParams,
-                 workspace: _Workspace):
+                 workspace: _Workspace, rows: torch.Tensor | None = None,
+                 seed_index: torch.Tensor | None = None):
         self.test, self.seeds, self.params, self.workspace = test, seeds, params, workspace
-        self.kind = ("embedding" if test is embedding_inliers
-                     else "geometry" if test is geometry_inliers else None)
-        self.rows = None
+        self.kind = _builtin_kind(test)
+        self.seed_index = seed_index
         # 0-dim tensors for the one-pass ``c - x`` (see _rsub_)
-        self.r_d = torch.tensor(params.distance_threshold ** 2, dtype=torch.float32)
-        self.r_e = torch.tensor(params.embedding_radius ** 2, dtype=torch.float32)
-        if self.kind == "embedding" and seeds.dim == 0:
+        self.r_d = workspace.const(params.distance_threshold ** 2)
+        self.r_e = workspace.const(params.embedding_radius ** 2)
+        self.zero = workspace.const(0.0)
+        if self.kind == "embedding" and rows is None and seeds.dim == 0:
             raise ValueError("the embedding inlier test needs per-vertex embeddings")
+        self.rows = None
         if self.kind is not None:
-            n = seeds.normals
-            cols = [n, -(n * seeds.points).sum(dim=1, keepdim=True)]
-            if self.kind == "embedding":
-                cols += [seeds.embeddings, seeds.embeddings_sq[:, None]]
-            self.rows = torch.cat(cols, dim=1).contiguous()
+            self.rows = _seed_rows(self.kind, seeds) if rows is None else rows
 
     def _margin(self, blk: torch.Tensor, verts: VertexSet, work: list[torch.Tensor]
                 ) -> torch.Tensor:
@@ -412,21 +446,24 @@ class _Scorer:
             t = p.normal_threshold
         if t > 0:
             torch.mm(n, verts.normals_t, out=b)
-            torch.minimum(a, b.mul_(b).sub_(t * t), out=a)
+            # 0-dim tensors, not Python floats: the same float32 operand without a conversion
+            torch.minimum(a, b.mul_(b).sub_(self.workspace.const(t * t)), out=a)
         return a
 
     def _row_counts(self, rows: torch.Tensor, verts: VertexSet) -> torch.Tensor:
         h, v = rows.shape[0], len(verts)
-        out = torch.zeros(h, dtype=torch.int64, device=rows.device)
         if h == 0 or v == 0:
-            return out
+            return torch.zeros(h, dtype=torch.int64, device=rows.device)
         step = _hypothesis_chunk(v, self.params.chunk_elems, h)
         work = self.workspace.blocks(3, min(step, h), v, verts.data_t.device)
+        if step >= h:  # one block (the staged scoring)
+            return self._margin(rows, verts, work).gt_(self.zero).sum(dim=1).long()
+        out = torch.empty(h, dtype=torch.int64, device=rows.device)
         for s in range(0, h, step):
             blk = rows[s:s + step]
             w = work if len(blk) == len(work[0]) else [x[:len(blk)] for x in work]
             # (m > 0) as floats: a float sum of ones, exact below 2^24 vertices
-            out[s:s + step] = self._margin(blk, verts, w).gt_(0).sum(dim=1)
+            out[s:s + step] = self._margin(blk, verts, w).gt_(self.zero).sum(dim=1)
         return out
 
     def counts(self, cand: torch.Tensor | None, verts: VertexSet) -> torch.Tensor:
@@ -442,7 +479,7 @@ class _Scorer:
         if self.rows is None:
             return self.test(self.seeds.take(slice(i, i + 1)), pool, self.params)[0]
         work = self.workspace.blocks(3, 1, len(pool), pool.data_t.device)
-        return self._margin(self.rows[i:i + 1], pool, work)[0] > 0
+        return torch.gt(self._margin(self.rows[i:i + 1], pool, work)[0], self.zero)
 
     def _banded_counts(self, rows: torch.Tensor, pool: VertexSet) -> torch.Tensor:
         """Exact counts of the embedding test's ``rows`` on ``pool``, each hypothesis scored only
@@ -483,7 +520,15 @@ class _Scorer:
         replacement, about a tenth of them late in the loop) are counted once, and the embedding
         test counts in bands (:meth:`_banded_counts`)."""
         if cand is None and self.rows is not None:
-            uniq, inverse = torch.unique(self.rows, dim=0, return_inverse=True)
+            if self.seed_index is not None and self.seed_index.device.type == "cpu":
+                # repeated indices are repeated rows (a row's count does not depend on the rows
+                # beside it); np.unique is ~40x faster than torch.unique(dim=0) on 1000 rows
+                _, first, inverse = np.unique(self.seed_index.numpy(), return_index=True,
+                                              return_inverse=True)
+                uniq = self.rows.index_select(0, torch.from_numpy(first))
+                inverse = torch.from_numpy(inverse.reshape(-1))
+            else:
+                uniq, inverse = torch.unique(self.rows, dim=0, return_inverse=True)
             counts = (self._banded_counts(uniq, pool) if self.kind == "embedding"
                       else self._row_counts(uniq, pool))
             return int(torch.argmax(counts[inverse]))
@@ -491,9 +536,11 @@ class _Scorer:
         return i if cand is None else int(cand[i])
 
 
-def select_hypothesis(test: InlierTest, seeds: VertexSet, pool: VertexSet, params: GroupingParams,
-                      generator: torch.Generator, workspace: _Workspace | None = None
-                      ) -> tuple[int, torch.Tensor]:
+def select_hypothesis(test: InlierTest, seeds: VertexSet | None, pool: VertexSet,
+                      params: GroupingParams,
+                      generator: torch.Generator, workspace: _Workspace | None = None,
+                      seed_rows: torch.Tensor | None = None,
+                      seed_index: torch.Tensor | None = None) -> tuple[int, torch.Tensor]:
     """Pick the hypothesis with the most inliers: ``(index into seeds, inlier mask over pool)``.
 
     Successive scoring (``params.score_stages``): each stage ``(samples, keep)`` scores the
@@ -502,9 +549,12 @@ def select_hypothesis(test: InlierTest, seeds: VertexSet, pool: VertexSet, param
     ``len(pool)`` scores exactly on the whole pool and decides. Several survivors after the last
     stage are scored exactly. If the chosen one has fewer than ``min_inliers`` inliers, every
     hypothesis is scored exactly before giving up, so the stop test is the paper's. ``workspace``:
-    buffers reused between calls (:class:`_Workspace`; one per call when None).
+    buffers reused between calls (:class:`_Workspace`; one per call when None); ``seed_rows``,
+    ``seed_index``: the seeds' packed rows and pool indices when the caller has them
+    (:class:`_Scorer`; with ``seed_rows`` of a built-in test, ``seeds`` may be None).
     """
-    scorer = _Scorer(test, seeds, params, workspace or _Workspace())
+    scorer = _Scorer(test, seeds, params, workspace or _Workspace(), seed_rows, seed_index)
+    num_seeds = len(seeds) if seeds is not None else int(seed_rows.shape[0])
     r = len(pool)
     device = pool.points.device
     cand = None  # None: all hypotheses, in order
@@ -513,7 +563,7 @@ def select_hypothesis(test: InlierTest, seeds: VertexSet, pool: VertexSet, param
     for samples, keep in params.score_stages:
         if samples >= r:
             best = scorer.best(cand, pool)
-            exact_all = cand is None or len(cand) == len(seeds)
+            exact_all = cand is None or len(cand) == num_seeds
             break
         if cand is not None and len(cand) <= 1:
             break
@@ -526,7 +576,7 @@ def select_hypothesis(test: InlierTest, seeds: VertexSet, pool: VertexSet, param
             best, exact_all = scorer.best(None, pool), True
         else:
             best = int(cand[0]) if len(cand) == 1 else scorer.best(cand, pool)
-            exact_all = len(cand) == len(seeds)
+            exact_all = len(cand) == num_seeds
     inl = scorer.inliers(best, pool)
     if not exact_all and int(inl.sum()) < params.min_inliers:
         best = scorer.best(None, pool)
@@ -563,15 +613,16 @@ def sequential_ransac(points, normals, test: InlierTest | str = "geometry",
         # vertices with a non-finite value or a degenerate normal never join or seed a plane
         # (a zero normal would put every vertex at distance 0 of its hypothesis)
         length = nrm.norm(dim=1)
-        valid = torch.isfinite(pts).all(dim=1) & torch.isfinite(length) & (length > 1e-6)
+        valid = _finite_rows(pts) & torch.isfinite(length) & (length > 1e-6)
         if emb is not None:
-            valid &= torch.isfinite(emb).all(dim=1)
+            valid &= _finite_rows(emb)
         index = valid.nonzero().squeeze(1)
         if len(index):
-            pts = pts.index_select(0, index)
+            if len(index) < num:  # (all valid: the gathers would copy the same floats)
+                pts, nrm, length = (x.index_select(0, index) for x in (pts, nrm, length))
+                emb = None if emb is None else emb.index_select(0, index)
             pts = pts - pts.mean(dim=0, keepdim=True)
-            nrm = nrm.index_select(0, index) / length.index_select(0, index)[:, None]
-            emb = None if emb is None else emb.index_select(0, index)
+            nrm = nrm / length[:, None]
             pool = VertexSet(pts, nrm, emb)
             _ransac_loop(test, pool, index, labels, params, generator, progress)
     return _numpy(labels)
@@ -586,22 +637,52 @@ def _ransac_loop(test: InlierTest, pool: VertexSet, remaining: torch.Tensor, lab
     n_hyp = int(params.hypotheses)
     device = pool.points_t.device
     workspace = _Workspace()
+    kind = _builtin_kind(test)
+    table = None
+    if kind == "embedding" and pool.dim == 0:
+        raise ValueError("the embedding inlier test needs per-vertex embeddings")
+    if kind is not None:  # every vertex's seed row, once, indexed by vertex (as ``labels``)
+        table = _seed_rows(kind, pool)
+        if len(pool) < num:
+            full = table.new_zeros((num, table.shape[1]))
+            table = full.index_copy_(0, remaining, table)
     for k in range(int(params.max_planes)):
         r = remaining.shape[0]
         if r < params.min_inliers or r == 0:
             break
         seed_idx = torch.randint(r, (n_hyp,), generator=generator).to(device)
-        seeds = pool.take(seed_idx)
-        best, inl = select_hypothesis(test, seeds, pool, params, generator, workspace)
+        seeds = rows = None
+        if table is None:
+            seeds = pool.take(seed_idx)
+        else:
+            rows = table.index_select(0, remaining.index_select(0, seed_idx))
+        best, inl = select_hypothesis(test, seeds, pool, params, generator, workspace, rows,
+                                      seed_idx)
         best_count = int(inl.sum())
         if best_count < params.min_inliers:
             break
-        labels.index_fill_(0, remaining.index_select(0, inl.nonzero().squeeze(1)), k)
-        keep = (~inl).nonzero().squeeze(1)
+        inside, keep = _split(inl)
+        labels.index_fill_(0, remaining.index_select(0, inside), k)
         remaining = remaining.index_select(0, keep)
         pool = pool.take(keep)
         if progress is not None:
             progress(1.0 - remaining.shape[0] / num, f"plane {k + 1}: {best_count} vertices")
+
+
+def _finite_rows(x: torch.Tensor) -> torch.Tensor:
+    """(N,) bool: every entry of row ``n`` of the (N, C) ``x`` is finite. ``x * 0`` is 0 for a
+    finite entry and NaN otherwise, so the row sum is finite exactly then (a third of the time
+    of ``isfinite(x).all(dim=1)``, whose reduction over 3 columns is slow on CPU)."""
+    return torch.isfinite((x * 0).sum(dim=1))
+
+
+def _split(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The indices where ``mask`` (1-D bool) is True and where it is False (numpy's flatnonzero on
+    the CPU: several times faster than torch's nonzero at these sizes)."""
+    if mask.device.type == "cpu":
+        m = mask.numpy()
+        return torch.from_numpy(np.flatnonzero(m)), torch.from_numpy(np.flatnonzero(~m))
+    return mask.nonzero().squeeze(1), (~mask).nonzero().squeeze(1)
 
 
 def _plane_count(labels: np.ndarray) -> int:

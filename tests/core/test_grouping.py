@@ -220,7 +220,7 @@ def test_scorer_counts_equal_the_inlier_tests():
     counts) gives the inlier tests' own masks and counts, hypothesis by hypothesis; random data
     with many vertices near every threshold (normals near 0.6/0.8, distances near 10 cm,
     embeddings near the radius) and wide embeddings, so that the bands leave vertices out."""
-    from core.planes.grouping import _Scorer, _Workspace
+    from core.planes.grouping import _Scorer, _seed_rows, _Workspace
 
     gen = torch.Generator().manual_seed(3)
     n = 3000
@@ -247,6 +247,48 @@ def test_scorer_counts_equal_the_inlier_tests():
             banded = scorer._banded_counts(scorer.rows, verts)
             assert torch.equal(banded, full)
             assert full.max() > 0
+        # the RANSAC loop's way: rows gathered from every vertex's rows, repeats found from the
+        # seed indices; the same rows, counts and choice (ties: the first hypothesis)
+        rows = _seed_rows(scorer.kind, verts).index_select(0, seed_idx)
+        assert torch.equal(rows, scorer.rows)
+        fast = _Scorer(test, None, params, _Workspace(), rows, seed_idx)
+        assert torch.equal(fast.counts(None, verts), full)
+        assert fast.best(None, verts) == int(torch.argmax(full))
+        tied = _Scorer(test, None, params, _Workspace(), rows[[9, 3, 9, 3]],
+                       seed_idx[[9, 3, 9, 3]])
+        assert tied.best(None, verts) == (0 if full[9] >= full[3] else 1)
+
+
+def test_ransac_skips_non_finite_and_degenerate_vertices():
+    """Vertices with a non-finite coordinate, normal or embedding, or a zero normal, never join
+    a plane; the others get the labels they get without them."""
+    from core.planes.grouping import _finite_rows, _split
+
+    x = torch.tensor([[3e38, 3e38, -3e38], [float("inf"), 0, 0], [0, float("nan"), 0], [1, 2, 3]])
+    assert _finite_rows(x).tolist() == torch.isfinite(x).all(dim=1).tolist()
+    mask = torch.tensor([True, False, False, True, False])
+    inside, outside = _split(mask)
+    assert inside.tolist() == [0, 3] and outside.tolist() == [1, 2, 4]
+    gen = np.random.default_rng(0)
+    n = 600
+    pts = np.zeros((n, 3), np.float32)
+    pts[:, :2] = gen.uniform(0, 2, (n, 2))
+    pts[n // 2:, 2] = 1.0  # two floors 1 m apart
+    nrm = np.tile(np.float32([0, 0, 1]), (n, 1))
+    emb = np.zeros((n, 3), np.float32)
+    emb[n // 2:, 0] = 2.0
+    clean = sequential_ransac(pts, nrm, "embedding", embeddings=emb)
+    bad = [5, 77, 400, 599]
+    pts2, nrm2, emb2 = pts.copy(), nrm.copy(), emb.copy()
+    pts2[5, 1] = np.inf
+    nrm2[77] = 0
+    emb2[400, 2] = np.nan
+    nrm2[599, 0] = np.nan
+    labels = sequential_ransac(pts2, nrm2, "embedding", embeddings=emb2)
+    assert (labels[bad] == -1).all()
+    keep = np.setdiff1d(np.arange(n), bad)
+    assert len(np.unique(labels[keep])) == 2 and (labels[keep] >= 0).all()
+    assert len(np.unique(clean)) == 2
 
 
 def test_embedding_room_separates_poster(room_with_poster):
