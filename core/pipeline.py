@@ -22,7 +22,7 @@ from .readers import read_capture
 from .readers.color_intrinsics import with_color_intrinsics
 from .results.write import write_result
 from .results.writer import ResultWriter
-from .runtime import DeferredCall, map_threads, resolve_device
+from .runtime import DeferredCall, map_threads, resolve_device, torch_threads
 
 STAGE_WEIGHTS = {"read": 1, "keyframes": 0.5, "depth": 4, "cues": 6, "fusion": 6, "mesh": 2,
                  "embeddings": 8, "grouping": 4, "planarize": 1, "texture": 4, "write": 1}
@@ -65,28 +65,47 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
             cues, provider = keyframe_cues(keyframes, frames, config, progress, images)
 
         progress.stage("fusion", "fusing depth into the TSDF")
-        volume = fuse(frames, config, device, fusion_channels(frames, cues, provider, config),
-                      progress)
-
-        progress.stage("mesh", "extracting the mesh")
-        mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config),
-                            **mesh_smoothing(config, frames))
-        del volume
-
-        # The colour split's vertex colours need only the mesh and the images: computed in a
-        # thread while the MLP fit (one torch thread) keeps the other core busy.
-        colors = DeferredCall(None if split is None else
-                              partial(vertex_colors, keyframes, frames, mesh.vertices, images),
-                              background=config.method == "airplanes")
+        features = fusion_channels(frames, cues, provider, config)
         embeddings = None
-        if config.method == "airplanes":
-            progress.stage("embeddings", "fitting the per-scene embedding MLP")
-            embeddings = mlp_embeddings(frames, cues, provider, mesh.vertices, config, progress)
-        elif config.method == "airplanes-fused":
-            embeddings = mesh.features[:, 1:]  # channel 0 is the planar probability
+        if overlap_fit(config, device):
+            # The MLP fit needs only the keyframes and their cues: the TSDF, the mesh and the
+            # colour split's vertex colours are made in a thread meanwhile (each on one torch
+            # thread, so the two cores take one each; identical results). The fusion and mesh
+            # stages then take no time of their own: the thread's seconds go to report.json's
+            # substage_seconds "geometry_thread", and any wait for it to the embeddings stage.
+            colour = (None if split is None else
+                      partial(vertex_colors, keyframes, frames, images=images))
+            geometry = DeferredCall(partial(fused_mesh, frames, config, device, features,
+                                            colour, progress.extra))
+            try:
+                with torch_threads(1, device):
+                    progress.stage("embeddings", "fitting the per-scene embedding MLP")
+                    trainer, timings = mlp_fit(frames, cues, config, progress)
+                    mesh, colors = geometry.result()
+            finally:
+                geometry.wait()
+            embeddings = mlp_embed(trainer, mesh.vertices, timings, progress)
+        else:
+            volume = fuse(frames, config, device, features, progress)
+            progress.stage("mesh", "extracting the mesh")
+            mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config),
+                                **mesh_smoothing(config, frames))
+            del volume
+
+            # The colour split's vertex colours need only the mesh and the images: computed in
+            # a thread while the MLP fit (one torch thread) keeps the other core busy.
+            colors = DeferredCall(None if split is None else
+                                  partial(vertex_colors, keyframes, frames, mesh.vertices, images),
+                                  background=config.method == "airplanes")
+            if config.method == "airplanes":
+                progress.stage("embeddings", "fitting the per-scene embedding MLP")
+                embeddings = mlp_embeddings(frames, cues, provider, mesh.vertices, config,
+                                            progress)
+            elif config.method == "airplanes-fused":
+                embeddings = mesh.features[:, 1:]  # channel 0 is the planar probability
+            colors = colors.result()
 
         progress.stage("grouping", f"finding planes ({config.method})")
-        colors = colors.result()
         del images
         labels = group_planes(mesh.vertices, mesh.normals, mesh.edges,
                               method="geometry" if embeddings is None else "embedding",
@@ -163,7 +182,8 @@ def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, feature
         weights = stereo_weights(frames.depths, frames.source, config.stereo_completed_weight,
                                  config.stereo_weight_depth)
     return fuse_tsdf(frames.depths, frames.Ks, frames.poses, config.tsdf_params(),
-                     features=features, device=device, progress=progress.update,
+                     features=features, device=device,
+                     progress=None if progress is None else progress.update,
                      weights=weights)
 
 
@@ -194,6 +214,67 @@ def vertex_colors(keyframes: Capture, frames: DepthFrames, vertices: np.ndarray,
 
     images = keyframe_images(keyframes, frames) if images is None else images
     return project_colors(vertices, frames, images)
+
+
+def overlap_fit(config: ReconstructionConfig, device: str) -> bool:
+    """Whether the offline run fits the MLP while another thread fuses and meshes: the AirPlanes
+    method on the CPU with one torch thread for the fusion and one for the fit (the defaults;
+    other thread counts keep the stages in turn)."""
+    if config.method != "airplanes" or device != "cpu":
+        return False
+    return config.tsdf_params().cpu_threads == 1 and config.mlp_params().num_threads == 1
+
+
+def fused_mesh(frames: DepthFrames, config: ReconstructionConfig, device: str, features,
+               colour=None, extra: dict | None = None):
+    """The TSDF of the keyframes, its mesh and (``colour(vertices)``, if given) the vertex
+    colours, for a thread beside the MLP fit; ``extra`` (report.json's substage_seconds) gets
+    their seconds as ``geometry_thread``."""
+    import time
+
+    from .fusion.meshing import extract_mesh
+
+    t0 = time.perf_counter()
+    volume = fuse(frames, config, device, features, None)
+    t1 = time.perf_counter()
+    mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config),
+                        **mesh_smoothing(config, frames))
+    del volume
+    t2 = time.perf_counter()
+    colors = None if colour is None else colour(mesh.vertices)
+    if extra is not None:
+        extra["geometry_thread"] = {"fusion": t1 - t0, "mesh": t2 - t1,
+                                    "vertex_colors": time.perf_counter() - t2}
+    return mesh, colors
+
+
+def mlp_fit(frames: DepthFrames, cues, config: ReconstructionConfig, progress: Progress):
+    """The per-scene MLP fitted to the keyframes' cues, and the timings dict report.json gets
+    (``mlp_fit``, then :func:`mlp_embed` adds the rest)."""
+    import time
+
+    from .embeddings.airplanes import fit_embeddings
+
+    timings: dict = {}
+    t0 = time.perf_counter()
+    trainer = fit_embeddings(cues, frames.poses, config.airplanes_params(),
+                             lambda f, m="": progress.update(0.95 * f, m))
+    timings["mlp_fit"] = time.perf_counter() - t0
+    return trainer, timings
+
+
+def mlp_embed(trainer, vertices: np.ndarray, timings: dict, progress: Progress) -> np.ndarray:
+    """(V, 3) embeddings of the mesh vertices by the fitted MLP (as
+    :func:`~core.embeddings.airplanes.vertex_embeddings` evaluates them)."""
+    import time
+
+    t0 = time.perf_counter()
+    emb = trainer.embed(np.asarray(vertices, dtype=np.float32).reshape(-1, 3))
+    timings["mlp_embed"] = time.perf_counter() - t0
+    timings["mlp_iterations"] = trainer.iterations
+    progress.extra["mlp"] = timings
+    progress.update(1.0, "embeddings done")
+    return emb
 
 
 def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray,

@@ -83,6 +83,13 @@ class DeferredCall:
         finally:
             self._pool.shutdown()
 
+    def wait(self) -> None:
+        """Wait for the call's thread, dropping its result or exception (when the caller fails
+        first: nothing outlives the run that started it)."""
+        if self._future is not None:
+            self._future.exception()
+            self._pool.shutdown()
+
 
 def default_memory_budget() -> int:
     """min(4 GiB, 50% of MemAvailable from /proc/meminfo); 4 GiB when that cannot be read."""

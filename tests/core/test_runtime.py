@@ -86,3 +86,73 @@ def test_the_first_unreadable_depth_image_is_the_one_named(tmp_path):
         (capture.root / f"frame-{i:06d}.depth.png").write_bytes(b"not a png")
     with pytest.raises(CaptureError, match="frame-000003.depth.png"):
         load_keyframe_depth(capture, list(range(9)), ReconstructionConfig(depth="sensor"))
+
+
+def test_deferred_call_wait_drops_the_error_and_leaves_no_thread():
+    started = threading.Event()
+
+    def boom():
+        started.wait(5)
+        raise CaptureError("bad frame")
+
+    call = DeferredCall(boom)
+    started.set()
+    call.wait()  # no exception here: the caller's own error is the one that counts
+    assert not call._future.running() and call._future.done()
+    DeferredCall(None).wait()
+
+
+def test_fit_beside_fusion_gives_the_sequential_results(tmp_path):
+    """The offline pipeline's overlap (core.pipeline.overlap_fit: the TSDF, mesh and vertex
+    colours in a thread while the MLP fits) gives the same mesh, vertex colours and embeddings as
+    the stages one after the other."""
+    from functools import partial
+
+    from core.fusion.meshing import extract_mesh
+    from core.pipeline import (
+        fuse,
+        fused_mesh,
+        fusion_channels,
+        keyframe_cues,
+        mesh_smoothing,
+        mlp_embed,
+        mlp_embeddings,
+        mlp_fit,
+        overlap_fit,
+        planar_keep_mask,
+        vertex_colors,
+    )
+    from core.progress import Progress
+    from core.runtime import torch_threads
+
+    capture = _capture(tmp_path)
+    keep = [0, 2, 4, 6, 8]
+    config = ReconstructionConfig(depth="sensor", max_width=96, mlp_iterations=40)
+    assert overlap_fit(config, "cpu") and not overlap_fit(config, "cuda")
+    assert not overlap_fit(ReconstructionConfig(method="geometry"), "cpu")
+    frames = load_keyframe_depth(capture, keep, config)
+    kf = capture.subset(keep)
+    progress = Progress(weights={}, stream=None)
+    images = keyframe_images(kf, frames)
+    cues, provider = keyframe_cues(kf, frames, config, progress, images)
+    features = fusion_channels(frames, cues, provider, config)
+
+    volume = fuse(frames, config, "cpu", features, progress)
+    mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config),
+                        **mesh_smoothing(config, frames))
+    colors = vertex_colors(kf, frames, mesh.vertices, images)
+    emb = mlp_embeddings(frames, cues, provider, mesh.vertices, config, progress)
+    assert len(mesh.vertices) > 100
+
+    extra: dict = {}
+    geometry = DeferredCall(partial(fused_mesh, frames, config, "cpu", features,
+                                    partial(vertex_colors, kf, frames, images=images), extra))
+    with torch_threads(1):
+        trainer, timings = mlp_fit(frames, cues, config, progress)
+        mesh2, colors2 = geometry.result()
+    emb2 = mlp_embed(trainer, mesh2.vertices, timings, progress)
+    assert np.array_equal(mesh.vertices, mesh2.vertices) and np.array_equal(mesh.faces, mesh2.faces)
+    assert all(np.array_equal(a, b) for a, b in zip(colors, colors2))
+    assert np.array_equal(emb, emb2)
+    assert set(extra["geometry_thread"]) == {"fusion", "mesh", "vertex_colors"}
+    assert {"mlp_fit", "mlp_embed", "mlp_iterations"} <= set(progress.extra["mlp"])
