@@ -158,7 +158,9 @@ def mean_shift(embeddings, params: MeanShiftParams | None = None) -> tuple[np.nd
     Modes are numbered by window weight (0 = the densest). Empty input gives no modes.
     """
     p = params or MeanShiftParams()
-    x = torch.as_tensor(np.asarray(embeddings, np.float32)).reshape(len(embeddings), -1)
+    e = np.asarray(embeddings, np.float32)
+    cols = e.shape[-1] if e.ndim > 1 else 1
+    x = torch.as_tensor(e.reshape(len(e), -1) if e.size else e.reshape(0, cols))
     if len(x) == 0:
         return np.zeros(0, np.int64), np.zeros((0, x.shape[1]), np.float32)
     with torch.inference_mode():

@@ -48,6 +48,11 @@ def test_mean_shift_bandwidth_merges_close_clusters():
     assert len(modes) == 1 and (labels == 0).all()  # 0.1 apart: one mode at bandwidth 0.25
 
 
+def test_mean_shift_empty_input_gives_no_modes():
+    labels, modes = mean_shift(np.zeros((0, 3), np.float32))
+    assert labels.shape == (0,) and modes.shape == (0, 3)
+
+
 def _dense_shift_reference(seeds, support, weight, bandwidth, iterations, tol):
     """The flat-kernel shift over the whole (S, B) matrix, in float64 (what _shift's
     neighbourhood sums must equal)."""
