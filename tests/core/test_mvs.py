@@ -161,6 +161,26 @@ def test_fine_windows_smear_less_across_a_crease(scene, result):
     assert small < 0.8 * large
 
 
+def _textured_error(scene, res) -> float:
+    """Median relative error of the confident depth on the textured planes."""
+    gt, flat = _regions(scene)
+    m = res.mask & ~flat
+    assert m.sum() > 0.5 * (~flat).sum()
+    return float(np.median(np.abs(res.raw[m] - gt[m]) / gt[m]))
+
+
+def test_further_refinement_recentres_on_the_previous_depth(scene):
+    # A first refinement of only 3 hypotheses (a step of 1.5 coarse bins): the further sweeps
+    # around its depth (fine2_*) find the depth between its hypotheses; without them the
+    # parabola through 3 far-apart costs is all there is.
+    coarse = run(scene, fine_bins=3, fine2_bins=0)
+    refined = run(scene, fine_bins=3, fine2_bins=5, fine2_rounds=2, fine2_span=0.75)
+    before, after = _textured_error(scene, coarse), _textured_error(scene, refined)
+    assert after < 0.6 * before
+    off = run(scene, fine2_bins=0, fine2_rounds=3)  # no bins: no further round, whatever rounds
+    assert np.array_equal(off.raw, run(scene, fine2_bins=0).raw)
+
+
 def test_geometric_consistency_removes_depth_no_neighbour_confirms(scene):
     strict = run(scene, consistency_min=1, consistency_rel_depth=1e-6)
     assert strict.mask.sum() < 0.2 * strict.confident.sum()

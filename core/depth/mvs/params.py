@@ -17,6 +17,12 @@ class MVSParams:
     # size), the refinement at full size over +-fine_span coarse bins (docs/METHOD.md, Depth).
     coarse_scale: int = 2
     fine_span: float = 1.5
+    # Further full-size refinements (fine2_rounds of them; fine2_bins 0: none), each over
+    # +-fine2_span coarse bins around the previous one's depth with the same windows: a finer
+    # step (far depth spans few bins), and windows that follow the corrected surface.
+    fine2_bins: int = 5
+    fine2_span: float = 0.375  # one step of the first refinement (1.5 coarse bins * 2 / 8)
+    fine2_rounds: int = 2
     coarse_ncc_radius: int = 2  # the coarse sweep's NCC window radius (0: ncc_radius)
     n_sources: int = 6  # source views per keyframe (4-8; the paper's tuples are 1 + 7)
     target_baseline: float = 0.15  # metres; smaller and larger baselines score lower

@@ -75,7 +75,9 @@ def sweep_keyframe(ref: int, srcs: np.ndarray, images: Mapping[int, np.ndarray],
     sweep over all bins, then (``params.fine_bins`` > 0) a second sweep of per-pixel hypotheses
     around the first estimate, whose parabola gives the depth. With ``coarse_scale`` k > 1 the
     first sweep runs on k x k pooled images (k^2 fewer pixels, and k times wider windows: more
-    texture for a plain wall) and only the second at full size, over +-``fine_span`` coarse bins."""
+    texture for a plain wall) and only the second at full size, over +-``fine_span`` coarse bins.
+    ``fine2_rounds`` narrower full-size sweeps (``fine2_bins`` > 0) each re-centre on the previous
+    depth: per-pixel hypotheses, so the windows follow the surface found so far."""
     t = lambda a, dt=torch.float64: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)
     grey = t(images[ref], torch.float32)
     src = t(np.stack([images[s] for s in srcs]), torch.float32)
@@ -107,6 +109,14 @@ def sweep_keyframe(ref: int, srcs: np.ndarray, images: Mapping[int, np.ndarray],
     cost = cost_volume(grey, src, K_ref, K_src, rel, hyp, f_ncc, chunk,
                        lambda c: guided_filter(c, grey, f_guide, params.guide_eps))
     _, c1, inv, interior = subbin_minimum(cost, hyp[0].reshape(depth0.shape), step)
+    for _ in range(params.fine2_rounds if params.fine2_bins >= 3 else 0):
+        inv = inv.clamp_min(1.0 / params.max_depth)
+        hyp, step = fine_hypotheses(1.0 / inv, coarse_step, params.fine2_bins, params.fine2_span)
+        cost = cost_volume(grey, src, K_ref, K_src, rel, hyp, f_ncc, chunk,
+                           lambda c: guided_filter(c, grey, f_guide, params.guide_eps))
+        _, c2, inv2, inner = subbin_minimum(cost, hyp[0].reshape(depth0.shape), step)
+        inv = torch.where(inner[0], inv2, inv)
+        c1 = torch.where(inner, c2, c1)
     est.depth = 1.0 / inv.clamp_min(1.0 / params.max_depth)
     if k > 1:  # the coarse confidence, and the full-size match must agree with it
         up = F.interpolate(est.confident[None, None].float(), size=grey.shape,
