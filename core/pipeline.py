@@ -77,11 +77,20 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
                       partial(vertex_colors, keyframes, frames, images=images))
             geometry = DeferredCall(partial(fused_mesh, frames, config, device, features,
                                             colour, progress.extra))
+
+            def geometry_result():
+                # a failure of the thread is the fusion's (or the mesh's): reported under that
+                # stage, and as soon as the fit's next progress call sees it
+                if geometry.failed():
+                    progress.stage("fusion", "fusing depth into the TSDF")
+                return geometry.result()
+
             try:
                 with torch_threads(1, device):
                     progress.stage("embeddings", "fitting the per-scene embedding MLP")
-                    trainer, timings = mlp_fit(frames, cues, config, progress)
-                    mesh, colors = geometry.result()
+                    trainer, timings = mlp_fit(frames, cues, config, progress,
+                                               lambda: geometry.failed() and geometry_result())
+                    mesh, colors = geometry_result()
             finally:
                 geometry.wait()
             embeddings = mlp_embed(trainer, mesh.vertices, timings, progress)
@@ -248,17 +257,23 @@ def fused_mesh(frames: DepthFrames, config: ReconstructionConfig, device: str, f
     return mesh, colors
 
 
-def mlp_fit(frames: DepthFrames, cues, config: ReconstructionConfig, progress: Progress):
+def mlp_fit(frames: DepthFrames, cues, config: ReconstructionConfig, progress: Progress,
+            check=None):
     """The per-scene MLP fitted to the keyframes' cues, and the timings dict report.json gets
-    (``mlp_fit``, then :func:`mlp_embed` adds the rest)."""
+    (``mlp_fit``, then :func:`mlp_embed` adds the rest). ``check()``, if given, runs at each of
+    the fit's progress reports (it may raise to stop the fit)."""
     import time
 
     from .embeddings.airplanes import fit_embeddings
 
+    def report(fraction: float, message: str = "") -> None:
+        if check is not None:
+            check()
+        progress.update(0.95 * fraction, message)
+
     timings: dict = {}
     t0 = time.perf_counter()
-    trainer = fit_embeddings(cues, frames.poses, config.airplanes_params(),
-                             lambda f, m="": progress.update(0.95 * f, m))
+    trainer = fit_embeddings(cues, frames.poses, config.airplanes_params(), report)
     timings["mlp_fit"] = time.perf_counter() - t0
     return trainer, timings
 

@@ -83,6 +83,11 @@ class DeferredCall:
         finally:
             self._pool.shutdown()
 
+    def failed(self) -> bool:
+        """Whether the call ran in its thread and has raised (without waiting for it)."""
+        f = self._future
+        return f is not None and f.done() and f.exception() is not None
+
     def wait(self) -> None:
         """Wait for the call's thread, dropping its result or exception (when the caller fails
         first: nothing outlives the run that started it)."""

@@ -156,3 +156,20 @@ def test_fit_beside_fusion_gives_the_sequential_results(tmp_path):
     assert np.array_equal(emb, emb2)
     assert set(extra["geometry_thread"]) == {"fusion", "mesh", "vertex_colors"}
     assert {"mlp_fit", "mlp_embed", "mlp_iterations"} <= set(progress.extra["mlp"])
+
+
+def test_a_fusion_failure_beside_the_fit_is_reported_as_the_fusions(repo_root, box_room_capture,
+                                                                   tmp_path):
+    """With the fusion in a thread beside the MLP fit, a fusion error (here: the volume over the
+    memory budget) still ends the run under the fusion stage, with its message."""
+    import json
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "core", "reconstruct", str(box_room_capture),
+                           "--out", str(tmp_path / "out"), "--voxel-size", "0.005",
+                           "--memory-budget-gib", "0.05"],
+                          cwd=repo_root, capture_output=True, text=True, timeout=600)
+    last = json.loads(proc.stdout.splitlines()[-1])
+    assert proc.returncode == 1 and last["type"] == "error"
+    assert last["stage"] == "fusion" and "voxel" in last["message"]
