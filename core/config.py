@@ -215,6 +215,11 @@ class ReconstructionConfig:
     join_seen_fraction: float = option(
         0.1, "occlusion join: parts stay apart when more than this share of the points of their "
              "gap was seen empty by some keyframe", group="grouping", min=0.0, max=1.0)
+    join_support_distance: float = option(
+        0.03, "the floor as one plane: unlabelled vertices and rounded-corner vertices of walls "
+              "and furniture sides this close to the support plane (the lowest large plane "
+              "facing the cameras' up, cameras above it) join it (0: off)", group="grouping",
+        unit="m", min=0.0, max=1.0)
     refit_rounds: int = option(
         4, "global refit after grouping: rounds relabelling every vertex by plane distance, "
            "normal (and embedding) cost plus a smoothness cost over mesh edges (0: off)",
@@ -344,7 +349,8 @@ class ReconstructionConfig:
 
         return JoinParams(max_gap=self.join_max_gap, offset=self.join_offset,
                           embedding_distance=self.join_embedding_distance,
-                          max_seen_fraction=self.join_seen_fraction)
+                          max_seen_fraction=self.join_seen_fraction,
+                          support_distance=self.join_support_distance)
 
     def mlp_params(self, device: str = "cpu"):
         """The per-scene MLP with the offline schedule."""

@@ -890,6 +890,11 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
         report(0.97, "splitting planes by colour")
         labels = apply_colors(labels, pts, nrm, _edges(edges), colors[0], colors[1], color_split,
                               views, join, joins=False)
+    if views is not None and join is not None and join.support_distance > 0:
+        from .support import SupportParams, join_support_plane
+
+        labels = join_support_plane(labels, pts, nrm, views.poses,
+                                    SupportParams(distance=join.support_distance))
     labels = relabel_compact(labels)
     report(1.0, f"{_plane_count(labels)} planes")
     return labels

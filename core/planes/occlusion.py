@@ -57,6 +57,7 @@ class JoinParams:
     segments: int = 8                 # shortest segments sampled per pair
     step: float = 0.04                # m: spacing of the gap points along a segment
     query_vertices: int = 4000        # at most this many vertices of a part query the other's tree
+    support_distance: float = 0.0     # m: on the floor this close: joins it (support.py; 0 off)
 
 
 def _part_planes(labels: np.ndarray, points: np.ndarray, normals: np.ndarray, num: int):
