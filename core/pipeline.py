@@ -108,8 +108,7 @@ def reconstruct(capture_path: str | Path, out_dir: str | Path, config: Reconstru
                                   background=config.method == "airplanes")
             if config.method == "airplanes":
                 progress.stage("embeddings", "fitting the per-scene embedding MLP")
-                embeddings = mlp_embeddings(frames, cues, provider, mesh.vertices, config,
-                                            progress)
+                embeddings = mlp_embeddings(frames, cues, mesh.vertices, config, progress)
             elif config.method == "airplanes-fused":
                 embeddings = mesh.features[:, 1:]  # channel 0 is the planar probability
             colors = colors.result()
@@ -292,12 +291,9 @@ def mlp_embed(trainer, vertices: np.ndarray, timings: dict, progress: Progress) 
     return emb
 
 
-def mlp_embeddings(frames: DepthFrames, cues, provider, vertices: np.ndarray,
-                   config: ReconstructionConfig, progress: Progress) -> np.ndarray:
-    from .embeddings.airplanes import vertex_embeddings
-
-    timings: dict = {}
-    emb = vertex_embeddings(None, frames.depths, frames.Ks, frames.poses, vertices, provider,
-                            config.airplanes_params(), progress.update, cues=cues, timings=timings)
-    progress.extra["mlp"] = timings
-    return emb
+def mlp_embeddings(frames: DepthFrames, cues, vertices: np.ndarray, config: ReconstructionConfig,
+                   progress: Progress) -> np.ndarray:
+    """The MLP fitted to the keyframes' cues (:func:`mlp_fit`), then evaluated on ``vertices``
+    (:func:`mlp_embed`): the stages in turn, where :func:`overlap_fit` does not hold."""
+    trainer, timings = mlp_fit(frames, cues, config, progress)
+    return mlp_embed(trainer, vertices, timings, progress)

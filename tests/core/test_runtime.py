@@ -141,7 +141,7 @@ def test_fit_beside_fusion_gives_the_sequential_results(tmp_path):
     mesh = extract_mesh(volume, keep_mask=planar_keep_mask(volume, config),
                         **mesh_smoothing(config, frames))
     colors = vertex_colors(kf, frames, mesh.vertices, images)
-    emb = mlp_embeddings(frames, cues, provider, mesh.vertices, config, progress)
+    emb = mlp_embeddings(frames, cues, mesh.vertices, config, progress)
     assert len(mesh.vertices) > 100
 
     extra: dict = {}
