@@ -836,7 +836,9 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     (a ``(lab (V,3), views_count (V,))`` pair from :func:`~core.planes.appearance.vertex_colors`)
     and ``color_split`` (a :class:`~core.planes.appearance.ColorParams`), touching coplanar planes
     of one colour are joined (before the small planes are dropped) and regions of a plane whose
-    colour sets them apart get planes of their own (after; core/planes/appearance.py).
+    colour sets them apart get planes of their own (after; core/planes/appearance.py). Last,
+    with ``views`` and ``join.support_distance`` > 0, the floor's plane takes the unlabelled and
+    rounded-corner vertices lying on it (core/planes/support.py).
     """
     params = params or GroupingParams()
     if method not in METHODS:
