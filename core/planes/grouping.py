@@ -896,7 +896,9 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
         from .support import SupportParams, join_support_plane
 
         labels = join_support_plane(labels, pts, nrm, views.poses,
-                                    SupportParams(distance=join.support_distance))
+                                    SupportParams(distance=join.support_distance,
+                                                  min_island=params.min_plane_vertices),
+                                    edges=_edges(edges))
     labels = relabel_compact(labels)
     report(1.0, f"{_plane_count(labels)} planes")
     return labels

@@ -33,6 +33,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from .planarize import fit_planes
 
@@ -47,6 +49,8 @@ class SupportParams:
     corner_dot: float = 0.3       # a side plane's vertex joins if n . n_floor is above this
     up_dot: float = 0.9           # the support plane's normal . the cameras' up, at least
     min_share: float = 0.03       # the support plane holds at least this share of the vertices
+    min_island: int = 100         # joined vertices not connected to the plane stay out, unless
+    #                               this many (group_planes: GroupingParams.min_plane_vertices)
 
 
 def camera_up(poses: np.ndarray) -> np.ndarray | None:
@@ -84,9 +88,13 @@ def support_plane(labels: np.ndarray, points: np.ndarray, normals: np.ndarray,
 
 
 def join_support_plane(labels, points, normals, poses: np.ndarray,
-                       params: SupportParams | None = None) -> np.ndarray:
+                       params: SupportParams | None = None, edges=None) -> np.ndarray:
     """Labels (V,) int64 with the vertices that lie on the support plane given to it (module
-    doc); unchanged when there is no support plane. ``poses`` (K,4,4) camera-to-world."""
+    doc); unchanged when there is no support plane. ``poses`` (K,4,4) camera-to-world. With mesh
+    ``edges`` (E,2), a vertex joins only where the plane's vertices, old and joined, connect it
+    over mesh edges to a vertex the plane already had, or where its connected part holds
+    ``min_island`` vertices (a floor patch behind furniture, as big as a plane of its own): no
+    islands of a few faces along the walls."""
     params = params or SupportParams()
     labels = np.asarray(labels, dtype=np.int64).copy()
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -103,5 +111,22 @@ def join_support_plane(labels, points, normals, poses: np.ndarray,
     side = np.abs(plane_n @ n_f) < params.parallel_dot
     corner = ((labels >= 0) & (labels != k) & side[np.maximum(labels, 0)] & near
               & (up > params.corner_dot))
-    labels[free | corner] = k
+    joined = free | corner
+    if edges is not None:
+        joined &= _reaches(labels == k, (labels == k) | joined, edges, params.min_island)
+    labels[joined] = k
     return labels
+
+
+def _reaches(seed: np.ndarray, allowed: np.ndarray, edges, min_size: int) -> np.ndarray:
+    """(V,) bool: vertices of ``allowed`` connected to a ``seed`` vertex, or in a connected part of
+    at least ``min_size`` vertices, over mesh edges whose two ends are both ``allowed``."""
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    e = e[allowed[e[:, 0]] & allowed[e[:, 1]]]
+    num = len(allowed)
+    graph = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(num, num))
+    _, comp = connected_components(graph, directed=False)
+    hit = np.zeros(int(comp.max()) + 1, dtype=bool)
+    hit[comp[seed]] = True
+    hit |= np.bincount(comp[allowed], minlength=len(hit)) >= min_size
+    return allowed & hit[comp]

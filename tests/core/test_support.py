@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.planes.support import camera_up, join_support_plane, support_plane
+from core.planes.support import SupportParams, camera_up, join_support_plane, support_plane
 
 
 def _poses(n: int = 6, height: float = 1.5, flip: bool = False) -> np.ndarray:
@@ -73,3 +73,27 @@ def test_join_support_plane_takes_the_strip_and_the_rounded_corner_not_the_rug()
     # nothing to join to: unchanged
     none = np.full(len(pts), -1)
     assert np.all(join_support_plane(none, pts, nrm, _poses()) == -1)
+
+
+def test_join_support_plane_with_edges_joins_no_islands():
+    """With mesh edges a vertex joins only where it connects to the floor's own vertices: the
+    wall's rounded corner cut off from the floor (its edges to the floor removed beyond y = 1 m)
+    stays the wall's, so the floor's planar mesh gets no islands of a few faces."""
+    from scipy.spatial import cKDTree
+
+    pts, nrm, lab, strip, corner_start = _room()
+    corner = np.zeros(len(pts), bool)
+    corner[corner_start: corner_start + len(np.arange(0.05, 2.0, 0.05))] = True
+    edges = np.array(sorted(cKDTree(pts).query_pairs(0.051)), dtype=np.int64)
+    cut = corner & (pts[:, 1] > 1.0)
+    a, b = cut[edges[:, 0]], cut[edges[:, 1]]
+    edges = edges[~(a ^ b)]  # the far corner keeps only its edges among itself
+    out = join_support_plane(lab, pts, nrm, _poses(), edges=edges)
+    assert np.all(out[strip] == 0)                  # the unlabelled strip touches the floor
+    assert np.all(out[corner & ~cut] == 0)          # the corner beside the floor joins
+    assert np.all(out[cut] == 2)                    # the cut-off part stays the wall's
+    assert np.all(join_support_plane(lab, pts, nrm, _poses())[cut] == 0)  # without edges: joins
+    # a cut-off part as big as a plane of its own joins (a floor patch behind furniture)
+    big = join_support_plane(lab, pts, nrm, _poses(), SupportParams(min_island=int(cut.sum())),
+                             edges=edges)
+    assert np.all(big[cut] == 0)
