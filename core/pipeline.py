@@ -5,6 +5,7 @@ Each stage is a plain function in its own package; this module only wires them a
 
 from __future__ import annotations
 
+import time
 from functools import partial
 from pathlib import Path
 
@@ -238,8 +239,6 @@ def fused_mesh(frames: DepthFrames, config: ReconstructionConfig, device: str, f
     """The TSDF of the keyframes, its mesh and (``colour(vertices)``, if given) the vertex
     colours, for a thread beside the MLP fit; ``extra`` (report.json's substage_seconds) gets
     their seconds as ``geometry_thread``."""
-    import time
-
     from .fusion.meshing import extract_mesh
 
     t0 = time.perf_counter()
@@ -261,8 +260,6 @@ def mlp_fit(frames: DepthFrames, cues, config: ReconstructionConfig, progress: P
     """The per-scene MLP fitted to the keyframes' cues, and the timings dict report.json gets
     (``mlp_fit``, then :func:`mlp_embed` adds the rest). ``check()``, if given, runs at each of
     the fit's progress reports (it may raise to stop the fit)."""
-    import time
-
     from .embeddings.airplanes import fit_embeddings
 
     def report(fraction: float, message: str = "") -> None:
@@ -280,8 +277,6 @@ def mlp_fit(frames: DepthFrames, cues, config: ReconstructionConfig, progress: P
 def mlp_embed(trainer, vertices: np.ndarray, timings: dict, progress: Progress) -> np.ndarray:
     """(V, 3) embeddings of the mesh vertices by the fitted MLP (as
     :func:`~core.embeddings.airplanes.vertex_embeddings` evaluates them)."""
-    import time
-
     t0 = time.perf_counter()
     emb = trainer.embed(np.asarray(vertices, dtype=np.float32).reshape(-1, 3))
     timings["mlp_embed"] = time.perf_counter() - t0
