@@ -220,6 +220,14 @@ class ReconstructionConfig:
               "and furniture sides this close to the support plane (the lowest large plane "
               "facing the cameras' up, cameras above it) join it (0: off)", group="grouping",
         unit="m", min=0.0, max=1.0)
+    join_offset_spread: float = option(
+        1.0, "occlusion join: its offset test widens by this times the two parts' robust "
+             "spreads about their planes (rough parts fused from noisy depth; 0: a fixed "
+             "--join-offset)", group="grouping", min=0.0, max=10.0)
+    join_fragment_gap: float = option(
+        0.12, "islands of a plane (under the minimum plane size) that holes in the mesh cut off "
+              "join the nearest larger part of their plane this close, unless the keyframes saw "
+              "through the gap (0: off)", group="grouping", unit="m", min=0.0, max=1.0)
     refit_rounds: int = option(
         4, "global refit after grouping: rounds relabelling every vertex by plane distance, "
            "normal (and embedding) cost plus a smoothness cost over mesh edges (0: off)",
@@ -350,7 +358,9 @@ class ReconstructionConfig:
         return JoinParams(max_gap=self.join_max_gap, offset=self.join_offset,
                           embedding_distance=self.join_embedding_distance,
                           max_seen_fraction=self.join_seen_fraction,
-                          support_distance=self.join_support_distance)
+                          support_distance=self.join_support_distance,
+                          offset_spread=self.join_offset_spread,
+                          fragment_gap=self.join_fragment_gap)
 
     def mlp_params(self, device: str = "cpu"):
         """The per-scene MLP with the offline schedule."""

@@ -70,6 +70,7 @@ class ColorJoinParams:
     min_edges: int = 3          # mesh edges between the two planes for them to touch
     via_unlabelled: bool = True  # ... or paths of two edges through an unlabelled vertex
     min_views: int = 2          # a vertex's colour counts when this many keyframes saw it
+    after_split: bool = True    # the split's new regions join too (after the split)
 
 
 @dataclass
@@ -88,14 +89,21 @@ def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count
     ``occlusion`` params), :func:`join_by_color` (``joins``), then :func:`split_by_color`
     (``split``), as ``params`` asks. Grouping runs the joins before the small planes are dropped
     (a floor piece of under 100 vertices cut off by furniture joins its floor instead of being
-    dropped) and the split after (a split region may be smaller)."""
+    dropped) and the split after (a split region may be smaller). With ``params.join.after_split``
+    the regions the split made are then joined to touching coplanar planes of their colour: a
+    plane that held a door and a strip of its wall had the mix's colour at the join, and the
+    strip, split off, matches the wall's other part."""
     if joins and params.join is not None and views is not None and occlusion is not None:
         labels = rejoin_occluded_by_color(labels, points, normals, views, colors, views_count,
                                           occlusion, params.join)
     if joins and params.join is not None:
         labels = join_by_color(labels, points, normals, edges, colors, views_count, params.join)
     if split and params.split is not None:
+        before = int(np.asarray(labels).max()) + 1
         labels = split_by_color(labels, points, edges, colors, views_count, params.split)
+        if params.join is not None and params.join.after_split:
+            labels = join_by_color(labels, points, normals, edges, colors, views_count,
+                                   params.join, new_from=before)
     return labels
 
 
@@ -282,11 +290,13 @@ def touching_pairs(labels: np.ndarray, edges: np.ndarray, num: int, min_edges: i
 
 
 def join_by_color(labels, points, normals, edges, colors: np.ndarray, views_count: np.ndarray,
-                  params: ColorJoinParams | None = None) -> np.ndarray:
+                  params: ColorJoinParams | None = None, new_from: int | None = None
+                  ) -> np.ndarray:
     """Labels (V,) where planes that touch (share ``min_edges`` mesh edges), are coplanar and
     have one median colour get one id (transitively; the lowest); -1 stays. A floor that the
     RANSAC cut into touching parts is one surface of one colour; a rug on it, or a door in its
-    wall, is not."""
+    wall, is not. With ``new_from`` only pairs with a plane id of at least it are joined (the
+    regions a split just made)."""
     from .planarize import fit_planes, group_median
 
     p = params or ColorJoinParams()
@@ -297,6 +307,9 @@ def join_by_color(labels, points, normals, edges, colors: np.ndarray, views_coun
     e = np.asarray(edges, np.int64).reshape(-1, 2)
     num = int(labels.max()) + 1
     a, b = touching_pairs(labels, e, num, p.min_edges, p.via_unlabelled)
+    if new_from is not None:
+        keep = (a >= new_from) | (b >= new_from)
+        a, b = a[keep], b[keep]
     if len(a) == 0:
         return labels
     plane_n, offsets = fit_planes(pts, normals, labels, num)

@@ -830,7 +830,8 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     ``progress(fraction, message)`` is told how far it is; ``device`` runs RANSAC (default CPU).
     With keyframe ``views`` (depths, Ks, poses) and ``join`` (a
     :class:`~core.planes.occlusion.JoinParams`), coplanar parts whose gap no keyframe saw empty
-    are joined right after the components split (core/planes/occlusion.py). With
+    are joined right after the components split, and islands a hole in the mesh cut off a
+    plane rejoin its nearest larger part (``join.fragment_gap``; core/planes/occlusion.py). With
     ``params.refit_rounds`` > 0 all vertices are then relabelled together, by ICM on a data cost
     plus a smoothness term over mesh edges (core/planes/refit.py). With per-vertex ``colors``
     (a ``(lab (V,3), views_count (V,))`` pair from :func:`~core.planes.appearance.vertex_colors`)
@@ -863,12 +864,16 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     report(0.86, "merging planes")
     labels = merge_planes(labels, pts, nrm, emb, method, params)
     report(0.9, "splitting connected components")
+    planes = labels
     labels = split_connected_components(labels, edges)
     if views is not None and join is not None:
-        from .occlusion import join_occluded_parts
+        from .occlusion import join_occluded_parts, rejoin_fragments
 
         report(0.92, "joining parts an occluder separates")
         labels = join_occluded_parts(labels, pts, nrm, views, emb, join, params.seed)
+        if join.fragment_gap > 0:
+            labels = rejoin_fragments(labels, planes, pts, views, params.min_plane_vertices,
+                                      join.fragment_gap, join.seen_margin)
     if params.refit_rounds > 0:
         from .refit import RefitParams, refit_labels
 

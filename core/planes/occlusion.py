@@ -15,6 +15,16 @@ planes. :func:`join_occluded_parts` joins two parts when
   (two same-height tables with the floor visible between them) the parts stay apart; points
   behind surface or outside every view count as hidden.
 
+The offset test widens with the parts' own roughness: ``offset + offset_spread * (s_i + s_j)``,
+``s`` a part's robust spread about its plane (1.4826 x the median distance), so two parts of one
+wall fused from noisy depth (whose error grows with depth) are still coplanar while exact-depth
+parts keep the 3 cm test.
+
+:func:`rejoin_fragments` runs after the join: noisy depth leaves holes of a voxel or two in a fused
+surface, and the components split cuts a plane's islands off along them; an island smaller than
+a plane (``min_vertices``) whose nearest vertex of a larger part of the same RANSAC plane is within
+``fragment_gap`` joins that part unless the keyframes saw through the middle of that gap.
+
 Parts are joined transitively (connected components of the accepted pairs). Vectorised numpy /
 scipy; the loops run over candidate pairs (parts of similar planes) and keyframes.
 """
@@ -58,6 +68,8 @@ class JoinParams:
     step: float = 0.04                # m: spacing of the gap points along a segment
     query_vertices: int = 4000        # at most this many vertices of a part query the other's tree
     support_distance: float = 0.0     # m: on the floor this close: joins it (support.py; 0 off)
+    offset_spread: float = 0.0        # offset test + this x the two parts' spreads (0: fixed)
+    fragment_gap: float = 0.0         # m: an island this near a larger part joins it (0: off)
 
 
 def _part_planes(labels: np.ndarray, points: np.ndarray, normals: np.ndarray, num: int):
@@ -69,14 +81,29 @@ def _part_planes(labels: np.ndarray, points: np.ndarray, normals: np.ndarray, nu
     return plane_n, offsets, centres, counts
 
 
+def part_spreads(labels: np.ndarray, points: np.ndarray, plane_n: np.ndarray,
+                 offsets: np.ndarray, num: int) -> np.ndarray:
+    """(num,) robust spread of each part about its plane: 1.4826 x the median |n . p + d| of its
+    vertices (the standard deviation for Gaussian noise); 0 for empty parts."""
+    sel = labels >= 0
+    lab = labels[sel]
+    res = np.abs(np.einsum("ij,ij->i", points[sel], plane_n[lab]) + offsets[lab])
+    return 1.4826 * group_median(res, lab, num)
+
+
 def candidate_pairs(plane_n: np.ndarray, offsets: np.ndarray, centres: np.ndarray,
-                    ok: np.ndarray, params: JoinParams, plane_e: np.ndarray | None = None
-                    ) -> np.ndarray:
-    """(M,2) part pairs i < j that are coplanar (and, with embeddings, close in embedding)."""
+                    ok: np.ndarray, params: JoinParams, plane_e: np.ndarray | None = None,
+                    spread: np.ndarray | None = None) -> np.ndarray:
+    """(M,2) part pairs i < j that are coplanar (and, with embeddings, close in embedding).
+    With ``spread`` (per part, :func:`part_spreads`) the offset test is ``params.offset +
+    params.offset_spread * (spread_i + spread_j)``."""
     dots = plane_n @ plane_n.T
     # distance of part j's centre to part i's plane, both ways
     dist = np.abs(centres @ plane_n.T + offsets[None, :])  # [j, i]
-    adj = (dots > params.normal_dot) & (dist < params.offset) & (dist.T < params.offset)
+    tol = params.offset
+    if spread is not None and params.offset_spread > 0:
+        tol = params.offset + params.offset_spread * (spread[:, None] + spread[None, :])
+    adj = (dots > params.normal_dot) & (dist < tol) & (dist.T < tol)
     if plane_e is not None:
         edist = np.linalg.norm(plane_e[:, None, :] - plane_e[None, :, :], axis=2)
         adj &= edist < params.embedding_distance
@@ -168,8 +195,10 @@ def join_occluded_parts(labels, points, normals, views: Views, embeddings=None,
     if embeddings is not None:
         emb = np.asarray(embeddings, dtype=np.float64).reshape(len(points), -1)
         plane_e = group_median(emb[sel], labels[sel], num)
+    spread = (part_spreads(labels, points, plane_n, offsets, num)
+              if params.offset_spread > 0 else None)
     pairs = candidate_pairs(plane_n, offsets, centres, counts >= params.min_vertices, params,
-                            plane_e)
+                            plane_e, spread)
     if len(pairs) == 0:
         return labels
     order = np.argsort(labels, kind="stable")
@@ -211,3 +240,48 @@ def join_occluded_parts(labels, points, normals, views: Views, embeddings=None,
     np.minimum.at(first, comp, np.arange(num))
     labels[sel] = first[comp[labels[sel]]]
     return labels
+
+
+def rejoin_fragments(parts, planes, points, views: Views, min_vertices: int, max_gap: float,
+                     margin: float = 0.10) -> np.ndarray:
+    """Part ids (V,) where each island, a part of fewer than ``min_vertices`` vertices, takes the
+    id of the larger part whose vertex of its own RANSAC plane (``planes``, per vertex: the labels
+    the components split cut into ``parts``) is nearest to it, when that vertex is within
+    ``max_gap`` and no keyframe saw through the middle of the shortest segment between them (depth
+    more than ``margin`` beyond it). Noisy depth leaves holes of a voxel or two in a fused surface
+    (a ceiling seen at grazing angles, a sofa back); the islands they cut off would be dropped as
+    small planes. -1 stays."""
+    parts = np.asarray(parts, np.int64).copy()
+    planes = np.asarray(planes, np.int64)
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    sel = (parts >= 0) & (planes >= 0)
+    if max_gap <= 0 or not sel.any():
+        return parts
+    num = int(parts.max()) + 1
+    counts = np.bincount(parts[parts >= 0], minlength=num)
+    size = np.where(sel, counts[np.maximum(parts, 0)], 0)
+    big, small = sel & (size >= min_vertices), sel & (size < min_vertices)
+    src, dst, gap, mids = [], [], [], []
+    for plane in np.intersect1d(planes[big], planes[small]):
+        bv = np.flatnonzero(big & (planes == plane))
+        sv = np.flatnonzero(small & (planes == plane))
+        dist, near = cKDTree(pts[bv]).query(pts[sv])
+        sp = parts[sv]
+        order = np.lexsort((dist, sp))  # per island, its vertex nearest to a larger part first
+        first = order[np.r_[True, sp[order][1:] != sp[order][:-1]]]
+        first = first[dist[first] < max_gap]
+        src.append(sp[first])
+        dst.append(parts[bv[near[first]]])
+        gap.append(dist[first])
+        mids.append(0.5 * (pts[sv[first]] + pts[bv[near[first]]]))
+    if not src or not sum(len(x) for x in src):
+        return parts
+    src, dst, gap, mids = (np.concatenate(x) for x in (src, dst, gap, mids))
+    order = np.lexsort((gap, src))  # an island on two planes: the nearer larger part
+    keep = order[np.r_[True, src[order][1:] != src[order][:-1]]]
+    empty, _ = gap_evidence(mids[keep], views, margin)
+    target = np.arange(num)
+    target[src[keep][~empty]] = dst[keep][~empty]
+    lab = parts >= 0
+    parts[lab] = target[parts[lab]]
+    return parts
