@@ -873,7 +873,8 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
         labels = join_occluded_parts(labels, pts, nrm, views, emb, join, params.seed)
         if join.fragment_gap > 0:
             labels = rejoin_fragments(labels, planes, pts, views, params.min_plane_vertices,
-                                      join.fragment_gap, join.seen_margin)
+                                      join.fragment_gap, join.seen_margin,
+                                      join.fragment_min_vertices)
     if params.refit_rounds > 0:
         from .refit import RefitParams, refit_labels
 

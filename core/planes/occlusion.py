@@ -70,6 +70,7 @@ class JoinParams:
     support_distance: float = 0.0     # m: on the floor this close: joins it (support.py; 0 off)
     offset_spread: float = 0.0        # offset test + this x the two parts' spreads (0: fixed)
     fragment_gap: float = 0.0         # m: an island this near a larger part joins it (0: off)
+    fragment_min_vertices: int = 10   # ... if it has at least this many vertices (crumbs stay out)
 
 
 def _part_planes(labels: np.ndarray, points: np.ndarray, normals: np.ndarray, num: int):
@@ -243,14 +244,15 @@ def join_occluded_parts(labels, points, normals, views: Views, embeddings=None,
 
 
 def rejoin_fragments(parts, planes, points, views: Views, min_vertices: int, max_gap: float,
-                     margin: float = 0.10) -> np.ndarray:
-    """Part ids (V,) where each island, a part of fewer than ``min_vertices`` vertices, takes the
-    id of the larger part whose vertex of its own RANSAC plane (``planes``, per vertex: the labels
-    the components split cut into ``parts``) is nearest to it, when that vertex is within
+                     margin: float = 0.10, min_island: int = 1) -> np.ndarray:
+    """Part ids (V,) where each island, a part of ``min_island`` up to ``min_vertices`` vertices,
+    takes the id of the larger part whose vertex of its own RANSAC plane (``planes``, per vertex:
+    the labels the components split cut into ``parts``) is nearest to it, when that vertex is within
     ``max_gap`` and no keyframe saw through the middle of the shortest segment between them (depth
     more than ``margin`` beyond it). Noisy depth leaves holes of a voxel or two in a fused surface
     (a ceiling seen at grazing angles, a sofa back); the islands they cut off would be dropped as
-    small planes. -1 stays."""
+    small planes. Crumbs under ``min_island`` vertices stay out: a plane object in Blender would
+    carry them as loose parts of a few faces. -1 stays."""
     parts = np.asarray(parts, np.int64).copy()
     planes = np.asarray(planes, np.int64)
     pts = np.asarray(points, np.float64).reshape(-1, 3)
@@ -260,7 +262,8 @@ def rejoin_fragments(parts, planes, points, views: Views, min_vertices: int, max
     num = int(parts.max()) + 1
     counts = np.bincount(parts[parts >= 0], minlength=num)
     size = np.where(sel, counts[np.maximum(parts, 0)], 0)
-    big, small = sel & (size >= min_vertices), sel & (size < min_vertices)
+    big = sel & (size >= min_vertices)
+    small = sel & (size < min_vertices) & (size >= min_island)
     src, dst, gap, mids = [], [], [], []
     for plane in np.intersect1d(planes[big], planes[small]):
         bv = np.flatnonzero(big & (planes == plane))

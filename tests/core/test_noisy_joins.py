@@ -47,6 +47,22 @@ def test_an_island_behind_a_hole_rejoins_its_plane_unless_its_gap_was_seen_empty
     assert len(np.unique(on)) == 1 and on[0] >= 0
 
 
+def test_a_crumb_of_a_few_vertices_stays_out():
+    """A 2 x 2-vertex crumb 9 cm from the floor (a fused speck along a wall's foot) does not
+    join it at the grouping's default: Blender's Split would make it a plane object of its own.
+    A 5 x 5-vertex island at the same gap does."""
+    views = render([], EYES)
+    for size, joins in ((0.045, False), (0.18, True)):
+        pts, faces, nrm, part = parts_mesh([(0.0, 1.8, 0.0, 3.0, 0.0),
+                                            (1.89, 1.89 + size, 1.0, 1.0 + size, 0.0)])
+        assert (part == 1).sum() == (4 if size < 0.1 else 25)
+        edges = mesh_edges(faces)
+        labels = group_planes(pts, nrm, edges, "geometry", params=GroupingParams(seed=0),
+                              views=views, join=JoinParams(fragment_gap=0.12))
+        assert (labels[part == 1] == labels[0]).all() == joins
+        assert (labels[part == 0] == labels[0]).all()
+
+
 def test_rough_parts_behind_a_bed_join_when_the_offset_test_widens_with_their_spread():
     """Floor parts either side of a bed, 4.5 cm apart in height: smooth, they stay apart at any
     spread factor (a step, as exact depth would show it); with +-1.5 cm of noise each (a mesh
