@@ -161,6 +161,10 @@ class ReconstructionConfig:
     voxel_size: float = option(0.04, "TSDF voxel edge; smaller keeps finer detail but needs more "
                                      "memory and time", group="fusion", unit="m", min=0.005,
                                max=1.0, soft_max=0.2)
+    stereo_voxel_size: float = option(
+        0.03, "TSDF voxel edge on stereo depth (--depth mvs; --voxel-size is sensor depth's): "
+              "finer voxels keep the small planes and creases of the rougher stereo surface",
+        group="fusion", unit="m", min=0.005, max=1.0, soft_max=0.2)
     trunc_voxels: float = option(3.0, "TSDF truncation distance, in voxels", group="fusion",
                                  min=1.0, max=50.0)
     weight_cap: float = option(100.0, "TSDF running-average weight cap (older depth fades "
@@ -319,10 +323,16 @@ class ReconstructionConfig:
         return argv
 
     # Stage parameters (imported lazily: the Blender side imports this module without torch).
-    def tsdf_params(self):
+    def fusion_voxel_size(self, stereo: bool = False) -> float:
+        """The TSDF voxel edge: ``stereo_voxel_size`` on stereo depth, else ``voxel_size``."""
+        return self.stereo_voxel_size if stereo else self.voxel_size
+
+    def tsdf_params(self, stereo: bool = False):
+        """TSDF parameters; ``stereo``: for stereo depth (its own voxel size)."""
         from .fusion.tsdf import TSDFParams
 
-        return TSDFParams(voxel_size=self.voxel_size, trunc_voxels=self.trunc_voxels,
+        return TSDFParams(voxel_size=self.fusion_voxel_size(stereo),
+                          trunc_voxels=self.trunc_voxels,
                           max_depth=self.max_depth, weight_cap=self.weight_cap,
                           memory_budget_bytes=self.memory_budget_bytes())
 

@@ -190,9 +190,9 @@ def fuse(frames: DepthFrames, config: ReconstructionConfig, device: str, feature
 
         weights = stereo_weights(frames.depths, frames.source, config.stereo_completed_weight,
                                  config.stereo_weight_depth)
-    return fuse_tsdf(frames.depths, frames.Ks, frames.poses, config.tsdf_params(),
-                     features=features, device=device,
-                     progress=None if progress is None else progress.update,
+    return fuse_tsdf(frames.depths, frames.Ks, frames.poses,
+                     config.tsdf_params(stereo=frames.source is not None), features=features,
+                     device=device, progress=None if progress is None else progress.update,
                      weights=weights)
 
 

@@ -113,7 +113,7 @@ def estimate_memory(capture: Path, config: ReconstructionConfig) -> int:
     images = len(keep) * w * h * (4 + (CUE_BYTES_PER_PIXEL if airplanes else 0))
     centres = cap.poses()[keep, :3, 3]
     extent = np.ptp(centres, axis=0) + 2 * config.max_depth
-    dims = [max(1, math.ceil(e / config.voxel_size)) for e in extent]
+    dims = [max(1, math.ceil(e / config.fusion_voxel_size(mvs))) for e in extent]
     n_features = {"geometry": 0, "airplanes": 1}.get(config.method, 4)
     return WORKER_BASE_BYTES + images + _volume_bytes(dims, n_features)
 

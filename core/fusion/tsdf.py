@@ -613,7 +613,8 @@ def _check_budget(dims, n_features: int, params: TSDFParams) -> None:
             if estimate_volume_bytes(d, n_features) <= budget:
                 fit = vs
             cm += 1
-    advice = (f"use --voxel-size {fit:g} or larger, or a smaller --max-depth (now "
+    advice = (f"use a voxel size of {fit:g} m or larger (--voxel-size; --stereo-voxel-size on "
+              f"stereo depth), or a smaller --max-depth (now "
               f"{params.max_depth:g} m) to shrink the volume" if fit is not None else
               "raise the memory budget")
     raise MemoryBudgetError(

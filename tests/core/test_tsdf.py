@@ -218,7 +218,7 @@ def test_memory_budget_refusal_gives_advice():
         fuse_tsdf(depths, Ks, poses, params, device="cpu")
     msg = str(err.value)
     assert "voxels" in msg and "GiB" in msg and "--max-depth" in msg
-    fit = float(re.search(r"--voxel-size ([0-9.]+)", msg).group(1))
+    fit = float(re.search(r"voxel size of ([0-9.]+) m", msg).group(1))
     assert fit > 0.01
     # The suggested voxel size fits the same budget.
     fuse_tsdf(depths, Ks, poses, TSDFParams(voxel_size=fit, memory_budget_bytes=80 * 2**20),
