@@ -291,7 +291,9 @@ def test_worker_depth_mvs_ignores_the_depth_files(repo_root, scene, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     planes = json.loads((tmp_path / "out" / "planes.json").read_text())["planes"]
     assert any(abs(abs(p["offset"]) - WALL_Z) < 0.05 for p in planes)
-    assert not any(abs(abs(p["offset"]) - 0.7) < 0.05 for p in planes)
+    # the depth files' surface: a plane facing the cameras 0.7 m away
+    assert not any(abs(p["normal"][2]) > 0.9 and abs(abs(p["offset"]) - 0.7) < 0.05
+                   for p in planes)
 
 
 def test_worker_mvs_on_a_nerfstudio_capture(repo_root, scene, tmp_path):
