@@ -33,9 +33,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
+from .grouping import split_connected_components
 from .planarize import fit_planes
 
 
@@ -121,12 +120,10 @@ def join_support_plane(labels, points, normals, poses: np.ndarray,
 def _reaches(seed: np.ndarray, allowed: np.ndarray, edges, min_size: int) -> np.ndarray:
     """(V,) bool: vertices of ``allowed`` connected to a ``seed`` vertex, or in a connected part of
     at least ``min_size`` vertices, over mesh edges whose two ends are both ``allowed``."""
-    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    e = e[allowed[e[:, 0]] & allowed[e[:, 1]]]
-    num = len(allowed)
-    graph = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(num, num))
-    _, comp = connected_components(graph, directed=False)
+    if not allowed.any():
+        return allowed
+    comp = split_connected_components(np.where(allowed, 0, -1), edges)
     hit = np.zeros(int(comp.max()) + 1, dtype=bool)
-    hit[comp[seed]] = True
+    hit[comp[seed & allowed]] = True
     hit |= np.bincount(comp[allowed], minlength=len(hit)) >= min_size
-    return allowed & hit[comp]
+    return allowed & hit[np.maximum(comp, 0)]
