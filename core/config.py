@@ -22,6 +22,9 @@ from .depth import MAX_DEPTH_M
 from .keyframes import MIN_ROTATION_DEG, MIN_TRANSLATION_M
 
 PAPER_PLANAR_THRESHOLD = 0.25  # docs/METHOD.md, Fusion: the planar mask
+# docs/METHOD.md, Grouping: the smallest plane, the paper's 100 vertices at 4 cm voxels, and on
+# stereo depth 100 at its 3 cm
+MIN_PLANE_AREA_M2, STEREO_MIN_PLANE_AREA_M2 = 0.16, 0.09
 
 
 @dataclass(frozen=True)
@@ -31,7 +34,7 @@ class Option:
     help: str
     label: str = ""  # the name a person reads (Blender property name); default from the field
     group: str = "reconstruction"  # argparse group and Blender panel section
-    unit: str = ""  # "m", "deg", "px", "GiB", "s" or ""
+    unit: str = ""  # "m", "m2", "deg", "px", "GiB", "s" or ""
     min: float | None = None
     max: float | None = None
     min_exclusive: bool = False  # ``min`` itself is not allowed (a size must be > 0)
@@ -232,6 +235,12 @@ class ReconstructionConfig:
         0.12, "islands of a plane (under the minimum plane size) that holes in the mesh cut off "
               "join the nearest larger part of their plane this close, unless the keyframes saw "
               "through the gap (0: off)", group="grouping", unit="m", min=0.0, max=1.0)
+    min_plane_area: float | None = option(
+        None, "planes smaller than this become unlabelled, and RANSAC stops once its best plane "
+              "is smaller; an area, so that another --voxel-size keeps the same smallest plane",
+        group="grouping", unit="m2", min=0.0, max=100.0,
+        none_means="0.16 (the paper's 100 vertices at 4 cm voxels), 0.09 on stereo depth (its "
+                   "rougher, holed planes keep less of a surface's area)")
     refit_rounds: int = option(
         4, "global refit after grouping: rounds relabelling every vertex by plane distance, "
            "normal (and embedding) cost plus a smoothness cost over mesh edges (0: off)",
@@ -341,12 +350,23 @@ class ReconstructionConfig:
         rounds are ``stereo_refit_rounds`` then)."""
         from .planes.grouping import GroupingParams
 
+        smallest = self.min_plane_vertices(stereo)
         return GroupingParams(seed=self.seed, embedding_radius=self.embedding_radius,
+                              min_inliers=smallest, min_plane_vertices=smallest,
                               embedding_normal_threshold=self.embedding_normal_threshold,
                               merge_embedding_distance=self.merge_embedding_distance,
                               refit_rounds=self.stereo_refit_rounds if stereo
                               else self.refit_rounds,
                               refit_smoothness=self.refit_smoothness)
+
+    def min_plane_vertices(self, stereo: bool = False) -> int:
+        """The smallest plane in mesh vertices: ``min_plane_area`` over a voxel face (a fused
+        plane has about one vertex per voxel face). Unset: 100 at the 4 cm default, and on
+        stereo depth 100 at its 3 cm (docs/METHOD.md, Grouping)."""
+        area = self.min_plane_area
+        if area is None:
+            area = STEREO_MIN_PLANE_AREA_M2 if stereo else MIN_PLANE_AREA_M2
+        return max(1, round(area / self.fusion_voxel_size(stereo) ** 2))
 
     def color_split_params(self):
         """Colour split and join of planes (core/planes/appearance.py) as a
@@ -475,8 +495,8 @@ def check_value(f: dataclasses.Field, value: object) -> str:
 
 
 def _unit(opt: Option) -> str:
-    return {"m": " m", "deg": " degrees", "px": " pixels", "GiB": " GiB", "s": " s"}.get(
-        opt.unit, "")
+    return {"m": " m", "m2": " m²", "deg": " degrees", "px": " pixels", "GiB": " GiB",
+            "s": " s"}.get(opt.unit, "")
 
 
 def range_text(f: dataclasses.Field) -> str:
