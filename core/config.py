@@ -253,6 +253,16 @@ class ReconstructionConfig:
               "half-weighted) is farther than this from the plane's own (posters, doors, rugs), "
               "and join touching coplanar planes of one colour (0: off)",
         group="grouping", min=0.0, max=200.0)
+    color_refit_weight: float = option(
+        4.0, "AirPlanes methods, after the colour split: plane borders refitted with a colour "
+             "cost of up to this per vertex (CIELAB distance to the plane's median colour, "
+             "capped), vertices moving only between neighbouring planes (0: off)",
+        group="grouping", min=0.0, max=100.0)
+    color_refit_rounds: int = option(
+        4, "rounds of that colour refit", group="grouping", min=1, max=100)
+    color_refit_smoothness: float = option(
+        1.0, "colour refit: cost of a mesh edge whose two ends get different planes",
+        group="grouping", min=0.0, max=100.0)
     color_split_geometry: bool = option(
         False, "the colour split and join for geometry-only RANSAC too (it uses no images "
                "otherwise)", group="grouping")
@@ -376,8 +386,16 @@ class ReconstructionConfig:
                                            and not self.color_split_geometry):
             return None
         from .planes.appearance import ColorJoinParams, ColorParams, ColorSplitParams
+        from .planes.refit import RefitParams
 
-        return ColorParams(ColorSplitParams(delta=self.color_split_delta), ColorJoinParams())
+        refit = None
+        if self.color_refit_weight > 0:
+            refit = RefitParams(rounds=self.color_refit_rounds,
+                                smoothness=self.color_refit_smoothness,
+                                color_weight=self.color_refit_weight, keep_unlabelled=True,
+                                parallel_dot=0.9)
+        return ColorParams(ColorSplitParams(delta=self.color_split_delta), ColorJoinParams(),
+                           refit)
 
     def join_params(self):
         """Occlusion-aware joining of coplanar parts (core/planes/occlusion.py); None when off."""

@@ -27,7 +27,8 @@ components split cut into touching parts whose embeddings differ. A rug or a doo
 plane, its colour differs.
 
 Grouping runs the joins before the small planes are dropped (a floor piece that furniture cut
-off joins its floor instead of being dropped) and the split after, for the AirPlanes methods by
+off joins its floor instead of being dropped) and the split after, then refits the planes'
+borders with a colour cost (:func:`~core.planes.refit.refit_labels`), for the AirPlanes methods by
 default (``ReconstructionConfig.color_split_delta``, ``color_split_geometry``); vectorised numpy
 / scipy.
 """
@@ -42,6 +43,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .occlusion import join_occluded_parts, project_to_pixels
+from .refit import RefitParams, refit_labels
 
 
 @dataclass
@@ -80,11 +82,12 @@ class ColorParams:
 
     split: ColorSplitParams | None = None
     join: ColorJoinParams | None = None
+    refit: RefitParams | None = None  # after the split: plane borders moved by colour
 
 
 def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count: np.ndarray,
                  params: ColorParams, views=None, occlusion=None, joins: bool = True,
-                 split: bool = True) -> np.ndarray:
+                 split: bool = True, embeddings=None) -> np.ndarray:
     """:func:`rejoin_occluded_by_color` (with keyframe ``views`` and the occlusion join's
     ``occlusion`` params), :func:`join_by_color` (``joins``), then :func:`split_by_color`
     (``split``), as ``params`` asks. Grouping runs the joins before the small planes are dropped
@@ -92,7 +95,10 @@ def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count
     dropped) and the split after (a split region may be smaller). With ``params.join.after_split``
     the regions the split made are then joined to touching coplanar planes of their colour: a
     plane that held a door and a strip of its wall had the mix's colour at the join, and the
-    strip, split off, matches the wall's other part."""
+    strip, split off, matches the wall's other part. Last, with ``params.refit``, the borders
+    between planes are refitted with a colour cost (core/planes/refit.py): the split's regions
+    have ragged borders, and a poster's or a door's edge that RANSAC or the split gave to the
+    wall goes to the plane of its colour; vertices only move between neighbouring planes."""
     if joins and params.join is not None and views is not None and occlusion is not None:
         labels = rejoin_occluded_by_color(labels, points, normals, views, colors, views_count,
                                           occlusion, params.join)
@@ -104,6 +110,10 @@ def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count
         if params.join is not None and params.join.after_split:
             labels = join_by_color(labels, points, normals, edges, colors, views_count,
                                    params.join, new_from=before)
+    if split and params.refit is not None:
+        seen = np.asarray(views_count) >= (params.split.min_views if params.split else 2)
+        labels = refit_labels(labels, points, normals, edges, embeddings, params.refit, colors,
+                              seen)
     return labels
 
 

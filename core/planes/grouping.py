@@ -897,7 +897,7 @@ def group_planes(points, normals, edges, method: str = "geometry", embeddings=No
     if colors is not None and color_split is not None:
         report(0.97, "splitting planes by colour")
         labels = apply_colors(labels, pts, nrm, _edges(edges), colors[0], colors[1], color_split,
-                              views, join, joins=False)
+                              views, join, joins=False, embeddings=emb)
     if views is not None and join is not None and join.support_distance > 0:
         from .support import SupportParams, join_support_plane
 
