@@ -5,8 +5,10 @@ regroup every scored row of a saved benchmark run with this checkout's grouping 
 A change to plane grouping (core/planes) needs no new TSDF or MLP to be measured: each result
 folder's ``mesh.ply`` keeps the fused mesh with normals (and, for AirPlanes, the MLP's
 embeddings), so this runs the pipeline's grouping and planarize steps on it with this checkout's
-code and defaults (only ``method`` is taken from the result's report.json), with the keyframe
-depths the run fused (for the occlusion join) and their colour (for the colour split), writes
+code and defaults (only ``method`` is taken from the result's report.json, and for a stereo run
+its depth source and colour intrinsics), with the keyframe depths the run fused (for the
+occlusion join; a stereo run's stereo is computed again) and their colour (for the colour
+split), writes
 the new ``planar_mesh.ply`` under ``--results`` and scores it with lab/evaluate. Before and
 after come from one mesh, so the comparison is free of the MLP's and the machine's noise. Prints
 and writes the benchmark's table (lab/benchmark/cli.py) with the per-kind IoU; ``seconds`` are
@@ -36,15 +38,22 @@ def regroup_result(result: Path, scene: Path, out: Path, overrides: dict | None 
     from core.planes.grouping import group_planes
     from core.planes.planarize import planarize
     from core.readers import read_capture
+    from core.readers.color_intrinsics import with_color_intrinsics
     from core.results.ply import read_ply, write_ply
 
     report = json.loads((result / "report.json").read_text(encoding="utf-8"))
-    config = ReconstructionConfig(method=report["config"]["method"], **(overrides or {}))
+    # The depth the run fused is a fact of its input, not a default: a stereo run is regrouped
+    # with the stereo parameters and its stereo keyframe depth (recomputed; it is deterministic).
+    stereo = report.get("depth_sources") is not None
+    given = {"depth": "mvs", "color_intrinsics": report["config"].get("color_intrinsics", "")}
+    config = ReconstructionConfig(method=report["config"]["method"],
+                                  **{**(given if stereo else {}), **(overrides or {})})
     v, f, a = read_ply(result / "mesh.ply")
     normals = np.stack([a["nx"], a["ny"], a["nz"]], 1)
     emb_keys = sorted((k for k in a if k.startswith("emb_")), key=lambda k: int(k[4:]))
     emb = np.stack([a[k] for k in emb_keys], 1) if emb_keys else None
-    capture = read_capture(scene).scaled(config.scale)
+    capture = with_color_intrinsics(read_capture(scene), config.color_intrinsics)
+    capture = capture.scaled(config.scale)
     index = {fr.name: i for i, fr in enumerate(capture.frames)}
     keep = [index[n] for n in report["keyframes"]]
     views = load_keyframe_depth(capture, keep, config)
@@ -53,7 +62,8 @@ def regroup_result(result: Path, scene: Path, out: Path, overrides: dict | None 
     colors = None if split is None else vertex_colors(capture.subset(keep), views, v)
     labels = group_planes(v, normals, mesh_edges(f),
                           method="geometry" if emb is None else "embedding", embeddings=emb,
-                          params=config.grouping_params(), views=views, join=config.join_params(),
+                          params=config.grouping_params(stereo), views=views,
+                          join=config.join_params(),
                           colors=colors, color_split=split)
     planar = planarize(v, f, normals, labels)
     seconds = time.perf_counter() - t0

@@ -16,6 +16,7 @@ from core.depth.mvs.params import MVSParams
 from core.depth.mvs.stereo import stereo_depths
 from core.depth.mvs.sweep import choose_chunk
 from core.errors import MemoryBudgetError
+from core.results.ply import read_ply
 from lab.evaluate.depth import binned_errors, depth_metrics
 
 SIZE = (128, 96)
@@ -294,6 +295,25 @@ def test_worker_depth_mvs_ignores_the_depth_files(repo_root, scene, tmp_path):
     # the depth files' surface: a plane facing the cameras 0.7 m away
     assert not any(abs(p["normal"][2]) > 0.9 and abs(abs(p["offset"]) - 0.7) < 0.05
                    for p in planes)
+
+
+def test_rescore_regroups_a_stereo_run_as_the_worker_grouped_it(repo_root, scene, tmp_path):
+    """lab.benchmark.rescore on a --depth mvs run gives the worker's planes: the stereo grouping
+    parameters, and the joins reading the run's stereo keyframe depth, not the depth files."""
+    capture = write_capture(tmp_path / "rgbd", scene, with_depth=True)
+    for f in capture.glob("*.depth.png"):  # wrong sensor depth: the regrouping must not read it
+        cv2.imwrite(str(f), np.full(SIZE[::-1], 700, np.uint16))
+    out, again = tmp_path / "out", tmp_path / "again"
+    proc, _ = worker(repo_root, capture, out, "--method", "geometry", "--depth", "mvs")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    proc = subprocess.run([sys.executable, "-m", "lab.benchmark.rescore", "--folder", str(out),
+                           str(capture), str(again)], cwd=repo_root, capture_output=True,
+                          text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (v0, f0, a0), (v1, f1, a1) = (read_ply(d / "planar_mesh.ply") for d in (out, again))
+    assert len(np.unique(a0["plane_id"])) > 1
+    assert np.array_equal(a0["plane_id"], a1["plane_id"]) and np.array_equal(f0, f1)
+    assert np.allclose(v0, v1, atol=1e-5)
 
 
 def test_worker_mvs_on_a_nerfstudio_capture(repo_root, scene, tmp_path):
