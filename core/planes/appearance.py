@@ -13,7 +13,8 @@ pixels it projects to where the keyframe's depth agrees (nothing in front of it)
   the plane's median; for two touching tops of two colours one of them, where the median of the
   mix is neither) and marks the vertices whose colour is farther than ``delta`` from it
   (lightness weighted by ``lightness_weight``: shading and soft shadows change lightness far
-  more than hue);
+  more than hue), or whose hue alone sets them apart relative to the plane's own chroma spread
+  (a rug of another hue close to its floor's colour);
 - closes the marked set over mesh edges (one ring grown, one shrunk), so a poster with parts near
   the wall's colour stays one region, and takes its connected components;
 - makes a component a plane of its own when it has at least ``min_vertices`` vertices seen by
@@ -59,6 +60,8 @@ class ColorSplitParams:
     max_share: float = 0.6         # a region must hold less than this share of its plane
     min_plane_vertices: int = 200  # smaller planes are not split
     min_views: int = 2             # a vertex's colour counts when this many keyframes saw it
+    chroma_delta: float = 8.0      # also off when its chroma (a, b) alone is farther than
+    chroma_spread: float = 8.0     # this and this many times the plane's chroma spread (0: off)
 
 
 @dataclass
@@ -219,6 +222,24 @@ def _dominant_color(c: np.ndarray, weight: np.ndarray, delta: float, samples: in
     return np.median(c[near], axis=0) if near.any() else np.median(c, axis=0)
 
 
+def _off_color(c: np.ndarray, ref: np.ndarray, weight: np.ndarray, p: ColorSplitParams
+               ) -> np.ndarray:
+    """(N,) True where colour ``c`` is off the plane's ``ref``: farther than ``p.delta`` (lightness
+    weighted), or (``p.chroma_spread`` > 0) of another hue, its chroma (a, b) farther than
+    ``p.chroma_delta`` and than ``p.chroma_spread`` times the plane's chroma spread (1.4826 x
+    the median chroma distance of its vertices within delta / 2 of ``ref``). A rug of another
+    hue can lie under ``delta`` from its floor while the floor's own chroma barely varies;
+    stripes, grout and shadows change lightness, and daylit windows, whose chroma varies, get a
+    wider margin."""
+    far = np.linalg.norm((c - ref) * weight, axis=1) > p.delta
+    if p.chroma_spread > 0:
+        dch = np.linalg.norm(c[:, 1:] - ref[1:], axis=1)
+        near = dch[dch < p.delta / 2]
+        spread = 1.4826 * float(np.median(near)) if len(near) else 0.0
+        far |= dch > max(p.chroma_delta, p.chroma_spread * spread)
+    return far
+
+
 def split_by_color(labels, points, edges, colors: np.ndarray, views_count: np.ndarray,
                    params: ColorSplitParams | None = None) -> np.ndarray:
     """Labels (V,) where every region of a plane whose colour sets it apart (module notes) has
@@ -250,7 +271,7 @@ def split_by_color(labels, points, edges, colors: np.ndarray, views_count: np.nd
         c = _smooth(colors, idx, s, d, seen, p.smooth_rounds)
         ref = _dominant_color(c[good], weight, p.delta)
         far = np.zeros(num, dtype=bool)
-        far[good] = np.linalg.norm((c[good] - ref) * weight, axis=1) > p.delta
+        far[good] = _off_color(c[good], ref, weight, p)
         if far.sum() < p.min_vertices:
             continue
         member = np.zeros(num, dtype=bool)

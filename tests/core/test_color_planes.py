@@ -241,3 +241,26 @@ def test_touching_tops_of_one_height_split_where_their_colours_differ():
         for side in (left, ~left):
             mine = labels == np.bincount(labels[side]).argmax()
             assert (mine & side).sum() / (mine | side).sum() > 0.9
+
+
+def test_a_rug_of_another_hue_close_to_its_floors_colour_splits_off():
+    """A rug whose colour is 11 from its floor's (under delta 18: the same lightness, another
+    hue) while the floor's chroma varies by under 1: the chroma test sets it apart; lightness
+    stripes (12 darker) stay in the floor."""
+    from core.planes.appearance import split_by_color
+
+    pts, faces, _ = floor_mesh()
+    edges = mesh_edges(faces)
+    rng = np.random.default_rng(0)
+    lab = np.tile(np.array([50.0, 0.0, 10.0]), (len(pts), 1))
+    lab[(np.floor(pts[:, 0] / 0.05) % 2) == 1, 0] -= 12.0
+    rug = in_rug(pts)
+    lab[rug] = (50.0, 8.0, 2.0)
+    lab += rng.normal(0, 0.4, lab.shape)
+    labels = np.zeros(len(pts), np.int64)
+    views = np.full(len(pts), 3)
+    off = split_by_color(labels, pts, edges, lab, views, ColorSplitParams(chroma_spread=0.0))
+    on = split_by_color(labels, pts, edges, lab, views, ColorSplitParams())
+    assert off.max() == 0  # under delta: one plane without the chroma test
+    assert on.max() == 1
+    assert (on[rug] == 1).mean() > 0.75 and (on[~rug] == 0).mean() > 0.99  # less its border ring
