@@ -388,14 +388,15 @@ class ReconstructionConfig:
         from .planes.appearance import ColorJoinParams, ColorParams, ColorSplitParams
         from .planes.refit import RefitParams
 
+        split = ColorSplitParams(delta=self.color_split_delta)
         refit = None
-        if self.color_refit_weight > 0:
+        if self.color_refit_weight > 0:  # the split's colour distance (lightness weight)
             refit = RefitParams(rounds=self.color_refit_rounds,
                                 smoothness=self.color_refit_smoothness,
-                                color_weight=self.color_refit_weight, keep_unlabelled=True,
+                                color_weight=self.color_refit_weight,
+                                lightness_weight=split.lightness_weight, keep_unlabelled=True,
                                 parallel_dot=0.9)
-        return ColorParams(ColorSplitParams(delta=self.color_split_delta), ColorJoinParams(),
-                           refit)
+        return ColorParams(split, ColorJoinParams(), refit)
 
     def join_params(self):
         """Occlusion-aware joining of coplanar parts (core/planes/occlusion.py); None when off."""

@@ -114,7 +114,7 @@ def apply_colors(labels, points, normals, edges, colors: np.ndarray, views_count
             labels = join_by_color(labels, points, normals, edges, colors, views_count,
                                    params.join, new_from=before)
     if split and params.refit is not None:
-        seen = np.asarray(views_count) >= (params.split.min_views if params.split else 2)
+        seen = np.asarray(views_count) >= (params.split or ColorSplitParams()).min_views
         labels = refit_labels(labels, points, normals, edges, embeddings, params.refit, colors,
                               seen)
     return labels
