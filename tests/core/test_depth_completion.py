@@ -155,12 +155,14 @@ def test_segments_in_a_second_thread_give_the_same_depth(scene, completed):
 
 
 def test_off_by_spread_or_support_means_no_fill(scene):
-    # a spread over 100% of the region or a support of more pixels than an image has: no fill
+    # a spread a hundred times the region's or a support of more pixels than an image has: no
+    # fill (the region holds the inliers too, so holes amid them can give a ratio a little over
+    # 1: at most sqrt(1 + holes / inliers))
     # (the propagation round also puts the neighbours' depth on this view's planes, whatever
     # the spread: without planes at all it has nothing to keep; the dropped off-plane stereo
     # pixels and the few holes of a segment with under min_unconfident of them lie among their
     # plane's inliers, so they may pass any spread)
-    for kw in ({"min_spread": 1.01, "propagate_rounds": 0, "drop_off_plane_share": 0.0,
+    for kw in ({"min_spread": 100.0, "propagate_rounds": 0, "drop_off_plane_share": 0.0,
                 "planes_in_every_segment": False}, {"min_inliers": SIZE[0] * SIZE[1]}):
         out = complete(scene, **kw)
         assert (out.source == COMPLETED).sum() == 0

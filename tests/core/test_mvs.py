@@ -154,12 +154,23 @@ def _crease_error(scene, res, refs=(2, 3, 4)) -> float:
     return float(np.median(np.abs(res.raw[near] - gt[near]) / gt[near]))
 
 
-def test_fine_windows_smear_less_across_a_crease(scene, result):
-    # Small refinement windows (fine_ncc_radius, fine_guide_radius 2) against the default, the
-    # base sizes at full resolution: the depth next to the wall-floor crease is closer.
-    fine = run(scene, fine_ncc_radius=2, fine_guide_radius=2)
-    small, large = _crease_error(scene, fine), _crease_error(scene, result)
+def test_fine_windows_smear_less_across_a_crease(scene):
+    # Small first-refinement windows (fine_ncc_radius, fine_guide_radius 2) against the
+    # default, the base sizes at full resolution, without the further refinements: the depth
+    # next to the wall-floor crease is closer.
+    fine = run(scene, fine_ncc_radius=2, fine_guide_radius=2, fine2_bins=0)
+    small, large = _crease_error(scene, fine), _crease_error(scene, run(scene, fine2_bins=0))
     assert small < 0.8 * large
+
+
+def test_further_refinements_use_small_windows_and_keep_the_confidence(scene, result):
+    # The further refinements' small windows (fine2_ncc_radius, fine2_guide_radius 2, the
+    # default) against the first refinement's wide ones: the depth next to the crease is
+    # closer, and the photometric confidence (the first full-size sweep's) is the same.
+    wide = run(scene, fine2_ncc_radius=4, fine2_guide_radius=9)
+    assert _crease_error(scene, result) < 0.8 * _crease_error(scene, wide)
+    assert np.array_equal(wide.confident, result.confident)
+    assert not np.array_equal(wide.raw, result.raw)
 
 
 def _textured_error(scene, res) -> float:

@@ -37,6 +37,11 @@ class MVSParams:
     # RedKitchen's real images (docs/METHOD.md, Depth), so the default is the base sizes.
     fine_ncc_radius: int = 0
     fine_guide_radius: int = 0
+    # The further refinements' windows (0: the first refinement's). Small ones stop the smear
+    # across creases (a floor's edge taking the wall's depth); the confidence stays the first
+    # refinement's, whose wide windows keep the stereo of real, noisy images.
+    fine2_ncc_radius: int = 2
+    fine2_guide_radius: int = 2
     # Photometric confidence: aggregated 1-NCC at the minimum, margin to the best cost outside
     # +-2 bins, and the reference window's grey standard deviation.
     max_cost: float = 0.9

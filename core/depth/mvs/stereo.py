@@ -77,7 +77,9 @@ def sweep_keyframe(ref: int, srcs: np.ndarray, images: Mapping[int, np.ndarray],
     first sweep runs on k x k pooled images (k^2 fewer pixels, and k times wider windows: more
     texture for a plain wall) and only the second at full size, over +-``fine_span`` coarse bins.
     ``fine2_rounds`` narrower full-size sweeps (``fine2_bins`` > 0) each re-centre on the previous
-    depth: per-pixel hypotheses, so the windows follow the surface found so far."""
+    depth: per-pixel hypotheses, so the windows follow the surface found so far; their windows
+    (``fine2_ncc_radius``, ``fine2_guide_radius``) are small, so that a crease's depth does not
+    smear, while the photometric confidence stays the first full-size sweep's."""
     t = lambda a, dt=torch.float64: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)
     grey = t(images[ref], torch.float32)
     src = t(np.stack([images[s] for s in srcs]), torch.float32)
@@ -109,14 +111,15 @@ def sweep_keyframe(ref: int, srcs: np.ndarray, images: Mapping[int, np.ndarray],
     cost = cost_volume(grey, src, K_ref, K_src, rel, hyp, f_ncc, chunk,
                        lambda c: guided_filter(c, grey, f_guide, params.guide_eps))
     _, c1, inv, interior = subbin_minimum(cost, hyp[0].reshape(depth0.shape), step)
+    f2_ncc = params.fine2_ncc_radius or f_ncc
+    f2_guide = params.fine2_guide_radius or f_guide
     for _ in range(params.fine2_rounds if params.fine2_bins >= 3 else 0):
         inv = inv.clamp_min(1.0 / params.max_depth)
         hyp, step = fine_hypotheses(1.0 / inv, coarse_step, params.fine2_bins, params.fine2_span)
-        cost = cost_volume(grey, src, K_ref, K_src, rel, hyp, f_ncc, chunk,
-                           lambda c: guided_filter(c, grey, f_guide, params.guide_eps))
-        _, c2, inv2, inner = subbin_minimum(cost, hyp[0].reshape(depth0.shape), step)
-        inv = torch.where(inner[0], inv2, inv)
-        c1 = torch.where(inner, c2, c1)
+        cost = cost_volume(grey, src, K_ref, K_src, rel, hyp, f2_ncc, chunk,
+                           lambda c: guided_filter(c, grey, f2_guide, params.guide_eps))
+        _, _, inv2, inner = subbin_minimum(cost, hyp[0].reshape(depth0.shape), step)
+        inv = torch.where(inner[0], inv2, inv)  # the cost bound below stays the first sweep's
     est.depth = 1.0 / inv.clamp_min(1.0 / params.max_depth)
     if k > 1:  # the coarse confidence, and the full-size match must agree with it
         up = F.interpolate(est.confident[None, None].float(), size=grey.shape,
